@@ -180,10 +180,14 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     print(f"  fastest repeats (a quiet core): yardstick {r['best_yardstick_us_per_step']:.0f}, time loop "
           f"{r['best_time_loop_us_per_step']:.1f}, lockstep {r['best_lockstep_us_per_sample_step']:.1f} us/step")
     out.append({"benchmark": "time loop, yardstick, lockstep", "machine": cs.machine(), **r})
-    c = cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else 4)
+    from campaigns.batch import MAX_BATCH
+
+    # batches of the size vbi campaign forms for a campaign of many crossings
+    c = cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else MAX_BATCH)
     print(f"  montecarlo-paper-2014 crossings ({c['crossing_steps']} steps, rows as the campaign writes them) "
           f"per core-minute: {c['unbatched_crossings_per_core_minute']:.2f} one by one, "
-          f"{c['batched_crossings_per_core_minute']:.2f} in lockstep batches of {c['batch']}")
+          f"{c['batched_crossings_per_core_minute']:.2f} in lockstep batches of {c['batch']} "
+          f"(before issue 11, commit 7591b6b: 28-30; goal >= 10x)")
     out.append({"benchmark": "crossings per core-minute", **c})
     if not quick:
         m = cs.run_memory("paper-2014", 20.0, 80.0)

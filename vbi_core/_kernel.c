@@ -144,22 +144,89 @@ static long gj_invert(double *a, long n, long *piv) {
     return 0;
 }
 
-/* y = X b (X: (n, n) row-major, y and b distinct), four rows at a time so that their sums are in flight together */
-static void inv_apply(const double *restrict x, long n, const double *restrict b, double *restrict y) {
+/* Dot products of rows: C[i·ci + j·cj] = Σ_t A[i·lda + t] B[j·ldb + t] (+ the old C when accumulate) for
+ * i < na, j < nbr, t < k.  A step's products are short (k is tens to a hundred) and each alone would wait
+ * on its one running sum; here a block of rows of A meets a block of rows of B in one pass over t (4 × 2
+ * blocks, or 1 × 8 when A is one row), so eight sums are in flight and every load serves several of them.
+ * With identical cars the shared car matrix is B and the cars' input vectors are the rows of A. */
+static void dots(const double *restrict A, long lda, long na, const double *restrict B, long ldb, long nbr, long k,
+                 double *restrict C, long ci, long cj, int accumulate) {
     long i = 0;
-    for (; i + 4 <= n; i += 4) {
-        const double *r0 = x + i * n, *r1 = r0 + n, *r2 = r1 + n, *r3 = r2 + n;
-        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-        _Pragma("omp simd reduction(+:s0,s1,s2,s3)")
-        for (long j = 0; j < n; j++) { double bj = b[j]; s0 += r0[j] * bj; s1 += r1[j] * bj; s2 += r2[j] * bj; s3 += r3[j] * bj; }
-        y[i] = s0; y[i + 1] = s1; y[i + 2] = s2; y[i + 3] = s3;
+    for (; i + 4 <= na; i += 4) {
+        const double *a0 = A + i * lda, *a1 = a0 + lda, *a2 = a1 + lda, *a3 = a2 + lda;
+        long j = 0;
+        for (; j + 2 <= nbr; j += 2) {
+            const double *b0 = B + j * ldb, *b1 = b0 + ldb;
+            double s00 = 0.0, s01 = 0.0, s10 = 0.0, s11 = 0.0, s20 = 0.0, s21 = 0.0, s30 = 0.0, s31 = 0.0;
+            _Pragma("omp simd reduction(+:s00,s01,s10,s11,s20,s21,s30,s31)")
+            for (long t = 0; t < k; t++) {
+                double x0 = b0[t], x1 = b1[t];
+                s00 += a0[t] * x0; s01 += a0[t] * x1; s10 += a1[t] * x0; s11 += a1[t] * x1;
+                s20 += a2[t] * x0; s21 += a2[t] * x1; s30 += a3[t] * x0; s31 += a3[t] * x1;
+            }
+            double s[8] = {s00, s01, s10, s11, s20, s21, s30, s31};
+            for (long q = 0; q < 4; q++) for (long r = 0; r < 2; r++) {
+                double *d = C + (i + q) * ci + (j + r) * cj;
+                *d = accumulate ? *d + s[2 * q + r] : s[2 * q + r];
+            }
+        }
+        for (; j < nbr; j++) {
+            const double *b0 = B + j * ldb;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            _Pragma("omp simd reduction(+:s0,s1,s2,s3)")
+            for (long t = 0; t < k; t++) { double x0 = b0[t]; s0 += a0[t] * x0; s1 += a1[t] * x0; s2 += a2[t] * x0; s3 += a3[t] * x0; }
+            double s[4] = {s0, s1, s2, s3};
+            for (long q = 0; q < 4; q++) { double *d = C + (i + q) * ci + j * cj; *d = accumulate ? *d + s[q] : s[q]; }
+        }
     }
-    for (; i < n; i++) {
-        const double *r0 = x + i * n; double s0 = 0.0;
-        _Pragma("omp simd reduction(+:s0)")
-        for (long j = 0; j < n; j++) s0 += r0[j] * b[j];
-        y[i] = s0;
+    for (; i < na; i++) {
+        const double *a0 = A + i * lda;
+        long j = 0;
+        for (; j + 8 <= nbr; j += 8) {
+            const double *b0 = B + j * ldb, *b1 = b0 + ldb, *b2 = b1 + ldb, *b3 = b2 + ldb;
+            const double *b4 = b3 + ldb, *b5 = b4 + ldb, *b6 = b5 + ldb, *b7 = b6 + ldb;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+            _Pragma("omp simd reduction(+:s0,s1,s2,s3,s4,s5,s6,s7)")
+            for (long t = 0; t < k; t++) {
+                double x = a0[t];
+                s0 += b0[t] * x; s1 += b1[t] * x; s2 += b2[t] * x; s3 += b3[t] * x;
+                s4 += b4[t] * x; s5 += b5[t] * x; s6 += b6[t] * x; s7 += b7[t] * x;
+            }
+            double s[8] = {s0, s1, s2, s3, s4, s5, s6, s7};
+            for (long r = 0; r < 8; r++) { double *d = C + i * ci + (j + r) * cj; *d = accumulate ? *d + s[r] : s[r]; }
+        }
+        for (; j + 4 <= nbr; j += 4) {
+            const double *b0 = B + j * ldb, *b1 = b0 + ldb, *b2 = b1 + ldb, *b3 = b2 + ldb;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            _Pragma("omp simd reduction(+:s0,s1,s2,s3)")
+            for (long t = 0; t < k; t++) { double x = a0[t]; s0 += b0[t] * x; s1 += b1[t] * x; s2 += b2[t] * x; s3 += b3[t] * x; }
+            double s[4] = {s0, s1, s2, s3};
+            for (long r = 0; r < 4; r++) { double *d = C + i * ci + (j + r) * cj; *d = accumulate ? *d + s[r] : s[r]; }
+        }
+        for (; j < nbr; j++) {
+            const double *b0 = B + j * ldb; double s0 = 0.0;
+            _Pragma("omp simd reduction(+:s0)")
+            for (long t = 0; t < k; t++) s0 += b0[t] * a0[t];
+            double *d = C + i * ci + j * cj; *d = accumulate ? *d + s0 : s0;
+        }
     }
+}
+
+/* y = X b (X: (n, n) row-major, y and b distinct) */
+static void inv_apply(const double *restrict x, long n, const double *restrict b, double *restrict y) {
+    dots(b, n, 1, x, n, n, n, y, 0, 1, 0);
+}
+
+/* The runs of consecutive on-bridge interface rows within one car (a wheelset's three rows are on or off
+ * together; a car on the bridge is one run): run[2 m], run[2 m + 1] = first row, end.  Returns their number. */
+static long bridge_runs(const vbi_ctx *c, long *run) {
+    long nrows = c->nc * c->nw, m = 0;
+    for (long k = 0; k < nrows; k++) {
+        if (!c->on_bridge[k]) continue;
+        if (m > 0 && run[2 * m - 1] == 3 * k && k % c->nw != 0) run[2 * m - 1] = 3 * k + 3;
+        else { run[2 * m] = 3 * k; run[2 * m + 1] = 3 * k + 3; m++; }
+    }
+    return m;
 }
 
 /* The track state of wheelset row k at x from the scenario's own irregularity table: (z, roll, y) ×
@@ -177,8 +244,52 @@ static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     }
 }
 
+/* How far ahead of a wheel the kinematics asks the memory for its next table rows, s of travel.  A train
+ * has dozens of wheelsets, each walking its own rows through tables far larger than the caches: more
+ * streams than the hardware prefetcher follows, so without a hint every new row is a wait on memory.
+ * Only a hint: any value gives the same numbers. */
+#define VBI_LOOKAHEAD_S 0.002
+
+/* Ask for `bytes` from p into the caches (a hint; no effect on the results) */
+static void prefetch_bytes(const void *p, long bytes) {
+    const char *q = (const char *)p;
+    for (long off = 0; off < bytes; off += 64) __builtin_prefetch(q + off, 0, 3);
+}
+
+/* A wheelset's three rows of Φ at fractional table index t into dst (as gather_rows), and while they are
+ * in registers the rows' dot products with the bridge's q, v, a of the last step into ps (3 × 3) */
+static void gather_state(const vbi_ctx *c, double t, double *restrict dst, double *restrict ps) {
+    long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, i = (long)t;
+    double f = t - (double)i;
+    const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
+    const double *b = c->mode_base + i * 3 * nb, *e = b + 3 * nb;
+    for (long comp = 0; comp < 3; comp++) {
+        const double *bc = b + comp * nb, *ec = e + comp * nb;
+        double *dc = dst + comp * nb, s0 = 0.0, s1 = 0.0, s2 = 0.0;
+        _Pragma("omp simd reduction(+:s0,s1,s2)")
+        for (long n = 0; n < nb; n++) {
+            double p = (ec[n] - bc[n]) * f + bc[n];
+            dc[n] = p; s0 += p * qn[n]; s1 += p * vn[n]; s2 += p * an[n];
+        }
+        ps[comp * 3] = s0; ps[comp * 3 + 1] = s1; ps[comp * 3 + 2] = s2;
+    }
+}
+
+/* The same dot products for rows of Φ already gathered (a lockstep batch's shared rows) */
+static void phi_state_rows(const vbi_ctx *c, const double *rows, double *ps) {
+    long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb;
+    const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
+    for (long comp = 0; comp < 3; comp++) {
+        const double *p = rows + comp * nb; double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+        _Pragma("omp simd reduction(+:s0,s1,s2)")
+        for (long n = 0; n < nb; n++) { s0 += p[n] * qn[n]; s1 += p[n] * vn[n]; s2 += p[n] * an[n]; }
+        ps[comp * 3] = s0; ps[comp * 3 + 1] = s1; ps[comp * 3 + 2] = s2;
+    }
+}
+
 /* Kinematics at the new position: mode shapes (unless gather_modes is 0: a lockstep
- * batch shares them, and on_bridge, with its first sample) and (unless external) the track state. */
+ * batch shares them, and on_bridge, with its first sample), the bridge interface state Φ [q v a] of the
+ * last step (phi_state, for vbi_solve) and (unless external) the track state. */
 static void kinematics(vbi_ctx *c, double position, double speed, double accel, int external_track, int gather_modes) {
     long nrows = c->nc * c->nw, nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb;
     const double *qn = c->state + nvf, *vn = c->state + ntot + nvf; /* bridge q, v of the last step */
@@ -190,10 +301,28 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
             double tk = x * c->mode_scale + c->mode_offset;
             on = tk > 0.0 && tk < (double)(c->mode_n + 1);
             c->on_bridge[k] = on;
-            if (on) gather_rows(c->mode_base, 3 * nb, tk, c->phi + k * 3 * nb);
+            if (on) gather_state(c, tk, c->phi + k * 3 * nb, c->phi_state + k * 9);
             else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
+            /* the row this wheel reaches next, of the three mode tables */
+            double ta = (x + speed * VBI_LOOKAHEAD_S) * c->mode_scale + c->mode_offset;
+            if (ta > tk + 1.0 && ta > 0.0 && ta < (double)(c->mode_n + 1)) {
+                long row = (long)ta + 1;
+                prefetch_bytes(c->mode_base + row * 3 * nb, sizeof(double) * 3 * nb);
+                prefetch_bytes(c->mode_d1_base + row * 3 * nb, sizeof(double) * 3 * nb);
+                prefetch_bytes(c->mode_d2_base + row * 3 * nb, sizeof(double) * 3 * nb);
+            }
         }
-        if (!external_track) track_at(c, k, x, speed, accel);
+        if (!on) for (long j = 0; j < 9; j++) c->phi_state[k * 9 + j] = 0.0;
+        else if (!gather_modes) phi_state_rows(c, c->phi + k * 3 * nb, c->phi_state + k * 9);
+        if (!external_track) {
+            track_at(c, k, x, speed, accel);
+            double ta = (x + speed * VBI_LOOKAHEAD_S) * c->track_scale + c->track_offset;
+            if (ta > 0.0 && ta < (double)(c->track_n + 1)) {
+                long row = (long)ta;
+                prefetch_bytes(c->track_base + row * 9, sizeof(double) * 18);
+                prefetch_bytes(c->track_diff + row * 9, sizeof(double) * 18);
+            }
+        }
         if (!on) continue;
         /* convective terms: the wheel moves over the deflected deck; Φ' and Φ''
          * are interpolated and dotted in one pass, without storing them */
@@ -208,12 +337,15 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
         const double *b2 = c->mode_d2_base + i * 3 * nb, *e2 = b2 + 3 * nb;
         for (long comp = 0; comp < 3; comp++) {
             const double *pb1 = b1 + comp * nb, *pe1 = e1 + comp * nb, *pb2 = b2 + comp * nb, *pe2 = e2 + comp * nb;
-            double s1q = 0.0, s1v = 0.0, s2q = 0.0;
-            _Pragma("omp simd reduction(+:s1q,s1v,s2q)")
+            /* the dots with both rows, interpolated after: six sums in flight instead of three */
+            double b1q = 0.0, e1q = 0.0, b1v = 0.0, e1v = 0.0, b2q = 0.0, e2q = 0.0;
+            _Pragma("omp simd reduction(+:b1q,e1q,b1v,e1v,b2q,e2q)")
             for (long n = 0; n < nb; n++) {
-                double a1 = pb1[n] + f * (pe1[n] - pb1[n]), a2 = pb2[n] + f * (pe2[n] - pb2[n]);
-                s1q += a1 * qn[n]; s1v += a1 * vn[n]; s2q += a2 * qn[n];
+                double x = qn[n], y = vn[n];
+                b1q += pb1[n] * x; e1q += pe1[n] * x; b1v += pb1[n] * y; e1v += pe1[n] * y;
+                b2q += pb2[n] * x; e2q += pe2[n] * x;
             }
+            double s1q = b1q + f * (e1q - b1q), s1v = b1v + f * (e1v - b1v), s2q = b2q + f * (e2q - b2q);
             double *dst = c->track + (k * 3 + comp) * 3;
             dst[1] += speed * s1q;
             dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
@@ -246,64 +378,68 @@ long vbi_refresh(vbi_ctx *c) {
             }
         }
     }
-    /* S = Λ + Φᵀ E, one row of S at a time so that it stays in registers/L1 */
-    for (long n = 0; n < nb; n++) {
-        double *sn = s + n * nb;
-        for (long m = 0; m < nb; m++) sn[m] = 0.0;
+    /* S = Λ + Φᵀ E over the on-bridge rows, as dot products of the columns of Φ and E: both transposed
+     * first (N × on rows), so that each element of S is one contiguous dot and a block of them shares loads */
+    long non = 0;
+    for (long r = 0; r < nrow; r++) if (c->on_bridge[r / 3]) non++;
+    double *pt = non ? malloc(sizeof(double) * (size_t)(2 * nb * non)) : NULL;
+    if (pt) {
+        double *et = pt + nb * non;
+        long q = 0;
         for (long r = 0; r < nrow; r++) {
             if (!c->on_bridge[r / 3]) continue;
-            double p = c->phi[r * nb + n];
-            if (p == 0.0) continue;
-            const double *er = e + r * nb;
-            for (long m = 0; m < nb; m++) sn[m] += p * er[m];
+            const double *pr = c->phi + r * nb, *er = e + r * nb;
+            for (long n = 0; n < nb; n++) { pt[n * non + q] = pr[n]; et[n * non + q] = er[n]; }
+            q++;
         }
-        sn[n] += c->bridge_diag[n];
+        dots(pt, non, nb, et, non, nb, non, s, nb, 1, 0);
+        free(pt);
+    } else {
+        /* the train off the bridge (S = Λ), or no memory for the copies: row by row */
+        for (long n = 0; n < nb; n++) {
+            double *sn = s + n * nb;
+            for (long m = 0; m < nb; m++) sn[m] = 0.0;
+            for (long r = 0; r < nrow; r++) {
+                if (!c->on_bridge[r / 3]) continue;
+                double p = c->phi[r * nb + n];
+                if (p == 0.0) continue;
+                const double *er = e + r * nb;
+                for (long m = 0; m < nb; m++) sn[m] += p * er[m];
+            }
+        }
     }
+    for (long n = 0; n < nb; n++) s[n * nb + n] += c->bridge_diag[n];
     return gj_invert(s, nb, c->piv);
 }
 
 static void car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
     long rows = c->nf + c->ni, nin = c->nin, nc = c->nc;
-    if (c->w_stride == 0) {
-        /* identical cars: each row of the shared matrix is read once for all cars */
-        for (long a = 0; a < rows; a++) {
-            const double *ma = c->w_matrix + a * nin;
-            for (long car = 0; car < nc; car++) {
-                const double *x = wv + car * nin;
-                double s = 0.0;
-                _Pragma("omp simd reduction(+:s)")
-                for (long j = 0; j < nin; j++) s += ma[j] * x[j];
-                outv[car * rows + a] = s + c->w_const[car * c->wc_stride + a];
-            }
-        }
-        return;
-    }
+    if (c->w_stride == 0) /* identical cars: their input vectors side by side against the one shared matrix */
+        dots(wv, nin, nc, c->w_matrix, nin, rows, nin, outv, rows, 1, 0);
+    else
+        for (long car = 0; car < nc; car++)
+            dots(wv + car * nin, nin, 1, c->w_matrix + car * c->w_stride, nin, rows, nin, outv + car * rows, 0, 1, 0);
     for (long car = 0; car < nc; car++) {
-        const double *m = c->w_matrix + car * c->w_stride;
-        const double *x = wv + car * nin;
-        double *o = outv + car * rows;
         const double *k = c->w_const + car * c->wc_stride;
-        for (long a = 0; a < rows; a++) {
-            const double *ma = m + a * nin;
-            double s = 0.0;
-            _Pragma("omp simd reduction(+:s)")
-            for (long j = 0; j < nin; j++) s += ma[j] * x[j];
-            o[a] = s + k[a];
-        }
+        double *o = outv + car * rows;
+        for (long a = 0; a < rows; a++) o[a] += k[a];
+    }
+}
+
+/* u = Φ q over the on-bridge runs of interface rows, 0 elsewhere */
+static void phi_times(vbi_ctx *c, const long *run, long nrun, const double *q) {
+    long nb = c->nb;
+    memset(c->u, 0, sizeof(double) * c->nc * c->ni);
+    for (long m = 0; m < nrun; m++) {
+        long a0 = run[2 * m], n = run[2 * m + 1] - a0;
+        dots(q, nb, 1, c->phi + a0 * nb, nb, n, nb, c->u + a0, 0, 1, 0);
     }
 }
 
 /* u = Φ q; q_f = out_q − G u */
-static void recover(vbi_ctx *c, const double *q, double *qf) {
-    long nb = c->nb, ni = c->ni, nf = c->nf, rows = nf + ni;
-    long nrow = c->nc * ni;
-    for (long a = 0; a < nrow; a++) {
-        if (!c->on_bridge[a / 3]) { c->u[a] = 0.0; continue; }
-        const double *p = c->phi + a * nb; double s = 0.0;
-        _Pragma("omp simd reduction(+:s)")
-        for (long n = 0; n < nb; n++) s += p[n] * q[n];
-        c->u[a] = s;
-    }
+static void recover(vbi_ctx *c, const long *run, long nrun, const double *q, double *qf) {
+    long ni = c->ni, nf = c->nf, rows = nf + ni;
+    phi_times(c, run, nrun, q);
     for (long car = 0; car < c->nc; car++) {
         const double *g = c->g_fi + car * c->g_stride, *uc = c->u + car * ni, *o = c->out + car * rows;
         for (long f = 0; f < nf; f++) {
@@ -315,10 +451,23 @@ static void recover(vbi_ctx *c, const double *q, double *qf) {
     }
 }
 
-/* rhs += Φᵀ v  (v over all interface rows) */
-static void phi_t(const vbi_ctx *c, const double *v, double *rhs) {
-    long nb = c->nb, nrow = c->nc * c->ni;
-    for (long a = 0; a < nrow; a++) { double s = v[a]; if (s == 0.0 || !c->on_bridge[a / 3]) continue; const double *p = c->phi + a * nb; for (long n = 0; n < nb; n++) rhs[n] += p[n] * s; }
+/* rhs += Φᵀ v (v over all interface rows), four rows at a time so that rhs is loaded and stored once for four */
+static void phi_t(const vbi_ctx *c, const long *run, long nrun, const double *v, double *restrict rhs) {
+    long nb = c->nb;
+    for (long m = 0; m < nrun; m++) {
+        long a = run[2 * m], end = run[2 * m + 1];
+        for (; a + 4 <= end; a += 4) {
+            const double *p0 = c->phi + a * nb, *p1 = p0 + nb, *p2 = p1 + nb, *p3 = p2 + nb;
+            double s0 = v[a], s1 = v[a + 1], s2 = v[a + 2], s3 = v[a + 3];
+            _Pragma("omp simd")
+            for (long n = 0; n < nb; n++) rhs[n] += (p0[n] * s0 + p1[n] * s1) + (p2[n] * s2 + p3[n] * s3);
+        }
+        for (; a < end; a++) {
+            const double *p = c->phi + a * nb; double s = v[a];
+            _Pragma("omp simd")
+            for (long n = 0; n < nb; n++) rhs[n] += p[n] * s;
+        }
+    }
 }
 
 /* Evaluate the contact at the trial q_f (in qnew) and u; writes z and ci. Returns 0 or 3 (flange climb).
@@ -369,38 +518,55 @@ static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double
     return bad;
 }
 
-/* u = Φ q for the current q_b */
-static void phi_times(vbi_ctx *c, const double *q) {
-    long nb = c->nb, nrow = c->nc * c->ni;
-    for (long a = 0; a < nrow; a++) {
-        if (!c->on_bridge[a / 3]) { c->u[a] = 0.0; continue; }
-        const double *p = c->phi + a * nb; double s = 0.0;
-        _Pragma("omp simd reduction(+:s)")
-        for (long n = 0; n < nb; n++) s += p[n] * q[n];
-        c->u[a] = s;
+/* T = r − D u for the on-bridge rows of car `car` (runs m0..m1, all of that car) into c->tmp */
+static void interface_residual(vbi_ctx *c, long car, const long *run, long m0, long m1) {
+    long ni = c->ni;
+    const double *d = c->d_ii + car * c->d_stride, *uc = c->u + car * ni;
+    for (long m = m0; m < m1; m++)
+        for (long a = run[2 * m]; a < run[2 * m + 1]; a++) {
+            const double *da = d + (a - car * ni) * ni; double s = 0.0;
+            _Pragma("omp simd reduction(+:s)")
+            for (long b = 0; b < ni; b++) s += da[b] * uc[b];
+            c->tmp[a] = c->r[a] - s;
+        }
+}
+
+/* u = Φ q, then res = Φᵀ (r − D u), car by car: the second product reads the car's rows of Φ
+ * while the first has left them in L1 (one sweep of Φ through the caches instead of two) */
+static void times_then_residual(vbi_ctx *c, const long *run, long nrun, const double *q, double *res) {
+    long nb = c->nb, ni = c->ni;
+    memset(c->u, 0, sizeof(double) * c->nc * ni);
+    for (long n = 0; n < nb; n++) res[n] = 0.0;
+    for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
+        long car = run[2 * m0] / ni;
+        for (m1 = m0; m1 < nrun && run[2 * m1] / ni == car; m1++) {
+            long a0 = run[2 * m1];
+            dots(q, nb, 1, c->phi + a0 * nb, nb, run[2 * m1 + 1] - a0, nb, c->u + a0, 0, 1, 0);
+        }
+        interface_residual(c, car, run, m0, m1);
+        phi_t(c, run + 2 * m0, m1 - m0, c->tmp, res);
     }
+}
+
+/* qb += S⁻¹ (res + h_b − Λ q_b): the step of a refinement, res = Φᵀ (r − D u) */
+static void refine_apply(vbi_ctx *c, double *res) {
+    long nb = c->nb;
+    for (long n = 0; n < nb; n++) res[n] = res[n] + c->hb[n] - c->bridge_diag[n] * c->qb[n];
+    inv_apply(c->s_inv, nb, res, c->dq);
+    for (long n = 0; n < nb; n++) c->qb[n] += c->dq[n];
 }
 
 /* One refinement against the current S (needs u = Φ q_b):
  * q_b += S0⁻¹ (h_b − Λ q_b + Φᵀ (r − D u)) */
-static void refine(vbi_ctx *c) {
-    long nc = c->nc, ni = c->ni, nb = c->nb;
-    for (long car = 0; car < nc; car++) {
-        const double *d = c->d_ii + car * c->d_stride, *uc = c->u + car * ni;
-        double *t = c->tmp + car * ni;
-        for (long a = 0; a < ni; a++) {
-            double s = 0.0; const double *da = d + a * ni;
-            _Pragma("omp simd reduction(+:s)")
-            for (long b = 0; b < ni; b++) s += da[b] * uc[b];
-            t[a] = c->r[car * ni + a] - s;
-        }
+static void refine(vbi_ctx *c, const long *run, long nrun) {
+    for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
+        long car = run[2 * m0] / c->ni;
+        for (m1 = m0; m1 < nrun && run[2 * m1] / c->ni == car; m1++) {}
+        interface_residual(c, car, run, m0, m1);
     }
-    double *res = c->rhs;
-    for (long n = 0; n < nb; n++) res[n] = 0.0;
-    phi_t(c, c->tmp, res);
-    for (long n = 0; n < nb; n++) res[n] = res[n] + c->hb[n] - c->bridge_diag[n] * c->qb[n];
-    inv_apply(c->s_inv, nb, res, c->dq);
-    for (long n = 0; n < nb; n++) c->qb[n] += c->dq[n];
+    for (long n = 0; n < c->nb; n++) c->rhs[n] = 0.0;
+    phi_t(c, run, nrun, c->tmp, c->rhs);
+    refine_apply(c, c->rhs);
 }
 
 /* One step after vbi_kinematics (and vbi_refresh when due).  Returns 0, 1 (diverged),
@@ -414,15 +580,11 @@ int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, doubl
     long nvf = nc * nf, ntot = nvf + nb;
     double a0 = c->nm_gain[1]; /* v_{n+1} = a0 (q_{n+1} - q_n) - v_n */
     const double *zb = c->state + nvf; /* row stride ntot */
-    /* bridge interface state Φ [q v a] */
-    long nrow = nc * ni;
-    for (long a = 0; a < nrow; a++) {
-        if (!c->on_bridge[a / 3]) { c->phi_state[a * 3] = c->phi_state[a * 3 + 1] = c->phi_state[a * 3 + 2] = 0.0; continue; }
-        const double *p = c->phi + a * nb; double s0 = 0, s1 = 0, s2 = 0;
-        _Pragma("omp simd reduction(+:s0,s1,s2)")
-        for (long n = 0; n < nb; n++) { double pn = p[n]; s0 += pn * zb[n]; s1 += pn * zb[ntot + n]; s2 += pn * zb[2 * ntot + n]; }
-        c->phi_state[a * 3] = s0; c->phi_state[a * 3 + 1] = s1; c->phi_state[a * 3 + 2] = s2;
-    }
+    /* the on-bridge runs of interface rows: every product with Φ skips the rest (their rows are zero) */
+    long nwheel = nc * c->nw;
+    long run[2 * nwheel + 2];
+    long nrun = bridge_runs(c, run);
+    /* phi_state: Φ [q v a], from the kinematics */
     /* per-car input vector */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
     for (long car = 0; car < nc; car++) {
@@ -438,46 +600,52 @@ int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, doubl
     car_matvec(c, c->w, c->out);
     for (long car = 0; car < nc; car++) memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
     memcpy(c->rhs, c->hb, sizeof(double) * nb);
-    phi_t(c, c->r, c->rhs);
+    phi_t(c, run, nrun, c->r, c->rhs);
     inv_apply(c->s_inv, nb, c->rhs, c->qb);
-    phi_times(c, c->qb);
-    refine(c); /* S⁻¹ may be a few steps old */
+    times_then_residual(c, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
+    refine_apply(c, c->rhs); /* S⁻¹ may be a few steps old */
     double *qf = c->qnew;
-    recover(c, c->qb, qf);
+    recover(c, run, nrun, c->qb, qf);
     /* one nonlinear iteration */
     if (has_contact) {
         int bad = contact(c, qf, a0, speed, speed_ref, 1, speed_floor);
         if (bad) return bad;
+        /* the outputs' change with the remainder: W's z columns times z_new − z_old, the cars side by side */
         long nz = c->nw * 4;
+        double dz[nc * nz];
+        for (long car = 0; car < nc; car++)
+            for (long j = 0; j < nz; j++) dz[car * nz + j] = c->z[car * nz + j] - c->w[car * nin + col_z + j];
+        if (c->w_stride == 0)
+            dots(dz, nz, nc, c->w_matrix + col_z, nin, rows, nz, c->out, rows, 1, 1);
+        else
+            for (long car = 0; car < nc; car++)
+                dots(dz + car * nz, nz, 1, c->w_matrix + car * c->w_stride + col_z, nin, rows, nz, c->out + car * rows,
+                     0, 1, 1);
         for (long car = 0; car < nc; car++) {
-            double *wv = c->w + car * nin;
-            const double *zn = c->z + car * nz;
-            const double *m = c->w_matrix + car * c->w_stride;
-            double *o = c->out + car * rows;
-            for (long a = 0; a < rows; a++) {
-                const double *ma = m + a * nin + col_z; double s = 0.0;
-                for (long j = 0; j < nz; j++) s += ma[j] * (zn[j] - wv[col_z + j]);
-                o[a] += s;
-            }
-            memcpy(wv + col_z, zn, sizeof(double) * nz);
-            memcpy(c->r + car * ni, o + nf, sizeof(double) * ni);
+            memcpy(c->w + car * nin + col_z, c->z + car * nz, sizeof(double) * nz);
+            memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
         }
     }
-    refine(c);
-    recover(c, c->qb, qf);
-    /* divergence */
-    double big = 0.0, sumb = 0.0;
-    for (long j = 0; j < nvf; j++) { double v = fabs(qf[j]); if (!(v <= big)) big = v; }
+    refine(c, run, nrun);
+    recover(c, run, nrun, c->qb, qf);
+    /* divergence: the largest |q_f| (any NaN counts as diverged) and a finite bridge */
+    double big = 0.0, sumb = 0.0; int nan = 0;
+    for (long j = 0; j < nvf; j++) { double v = fabs(qf[j]); nan |= v != v; big = v > big ? v : big; }
     for (long n = 0; n < nb; n++) sumb += c->qb[n];
-    if (!(big < divergence_limit) || !isfinite(sumb)) return 1;
+    if (nan || !(big < divergence_limit) || !isfinite(sumb)) return 1;
     memcpy(qf + nvf, c->qb, sizeof(double) * nb);
-    /* Newmark update */
+    /* Newmark update, the three rows in one pass */
     const double *U = c->nm_update, *g = c->nm_gain;
-    for (long k = 0; k < 3; k++) {
-        double *dst = c->state_new + k * ntot;
-        const double u0 = U[k * 3], u1 = U[k * 3 + 1], u2 = U[k * 3 + 2], gk = g[k];
-        const double *s0 = c->state, *s1 = c->state + ntot, *s2 = c->state + 2 * ntot;
-        for (long j = 0; j < ntot; j++) dst[j] = u0 * s0[j] + u1 * s1[j] + u2 * s2[j] + gk * qf[j];
+    const double u00 = U[0], u01 = U[1], u02 = U[2], u10 = U[3], u11 = U[4], u12 = U[5];
+    const double u20 = U[6], u21 = U[7], u22 = U[8], g0 = g[0], g1 = g[1], g2 = g[2];
+    const double *restrict s0 = c->state, *restrict s1 = c->state + ntot, *restrict s2 = c->state + 2 * ntot;
+    double *restrict d0 = c->state_new, *restrict d1 = d0 + ntot, *restrict d2 = d1 + ntot;
+    const double *restrict qq = qf;
+    for (long j = 0; j < ntot; j++) {
+        double x0 = s0[j], x1 = s1[j], x2 = s2[j], y = qq[j];
+        d0[j] = u00 * x0 + u01 * x1 + u02 * x2 + g0 * y;
+        d1[j] = u10 * x0 + u11 * x1 + u12 * x2 + g1 * y;
+        d2[j] = u20 * x0 + u21 * x1 + u22 * x2 + g2 * y;
     }
     return 0;
 }
@@ -530,10 +698,12 @@ static void wheel_forces(const vbi_ctx *c, long car, long k, double v, int has_c
             double dr = c->geo_diff[3 * gn + i] * fr + c->geo_base[3 * gn + i];
             double f11 = c->f11[slot], f12 = c->f12[slot], w = c->static_load[slot], w_half = 0.5 * w;
             double yaw_rate_v = yaw_dot / v, xi_y = y_dot / v - yaw;
-            double xl = yaw_rate_v - sin(dl) / rl, xr = yaw_rate_v + sin(dr) / rr;
+            /* sin and cos of each contact angle from one sincos (the compiler pairs them), tan as their ratio */
+            double sl = sin(dl), cl = cos(dl), sr = sin(dr), cr = cos(dr);
+            double xl = yaw_rate_v - sl / rl, xr = yaw_rate_v + sr / rr;
             double grav = w_half * roll_track;
-            double ql = (-f11 * xi_y - f12 * xl) - w_half * tan(dl) - grav;
-            double qr = (-f11 * xi_y - f12 * xr) + w_half * tan(dr) - grav;
+            double ql = (-f11 * xi_y - f12 * xl) - w_half * (sl / cl) - grav;
+            double qr = (-f11 * xi_y - f12 * xr) + w_half * (sr / cr) - grav;
             /* totals from the remainder table, as the solver has them */
             double tt = (y - c->rem_y0) * c->rem_inv_dy;
             if (tt < 0.0) tt = 0.0;
@@ -562,10 +732,12 @@ static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed
     double *st_min = c->peaks, *st_max = st_min + ns, *st_lat = st_max + ns, *st_av = st_lat + ns, *st_al = st_av + ns;
     double *cb_v = st_al + ns, *cb_l = cb_v + nc, *q_max = cb_l + nc, *h_max = q_max + nc, *qp_max = h_max + nc;
     double *un_max = qp_max + nc;
+    /* the stations' displacements and accelerations: rows (q, a) against the stations' mode shapes */
+    double sv[2 * ns + 1], sl[2 * ns + 1];
+    dots(qb, ab - qb, 2, c->station_vertical, nb, ns, nb, sv, ns, 1, 0);
+    dots(qb, ab - qb, 2, c->station_lateral, nb, ns, nb, sl, ns, 1, 0);
     for (long s = 0; s < ns; s++) {
-        const double *pv = c->station_vertical + s * nb, *pl = c->station_lateral + s * nb;
-        double v = 0.0, l = 0.0, av = 0.0, al = 0.0;
-        for (long n = 0; n < nb; n++) { v += pv[n] * qb[n]; l += pl[n] * qb[n]; av += pv[n] * ab[n]; al += pl[n] * ab[n]; }
+        double v = sv[s], av = sv[ns + s], l = sl[s], al = sl[ns + s];
         if (v < st_min[s]) st_min[s] = v;
         if (v > st_max[s]) st_max[s] = v;
         if (fabs(l) > st_lat[s]) st_lat[s] = fabs(l);
@@ -798,12 +970,12 @@ typedef struct {
     long non; long *on;  /* on-bridge interface rows */
     double *X;   /* (N, 3, P): the bridge's q, v, a of the last step */
     double *PS;  /* (c i, 3, P): Φ [q v a] */
-    double *WV;  /* (c, nin, P): the cars' input vectors */
+    double *WV;  /* (c, P, nin): the cars' input vectors, a row per sample */
     double *O;   /* (c, f + i, P): W w + w_const */
     double *R, *T, *U; /* (c i, P) */
     double *HB, *QB, *DQ, *SQ; /* (N, P); SQ: the right-hand sides of the products with S⁻¹ */
     double *QF;  /* (c f, P) */
-    double *DZ;  /* (c, 4 w, P) */
+    double *DZ;  /* (c, P, 4 w): the change of each sample's remainder, a row per sample */
     double *A6;  /* (2, c i, N): Φ', Φ'' at the interface rows */
     double *C6;  /* (c i, 2 P) and (c i, P): Φ' [q v], Φ'' q */
 } batch_work;
@@ -824,13 +996,14 @@ static void binv(const batch_work *bw, const double *inv, long n, const double *
     bmm(bw, n, 0, n, 0, inv, n, 1, B, bw->P, Y, bw->P, bw->P);
 }
 
-/* O (+)= W · WV car by car, all samples at once (B: (c, kn, P), the rows of the columns col0.. of W taken: all
- * of them, or the z columns); a car's panel of B is contiguous, and with identical cars the one W stays in cache */
-static void car_products(const vbi_ctx *c, const batch_work *bw, long col0, long kn, const double *B) {
+/* O (+)= W · WV car by car, all samples at once: B (c, P, kn) holds each sample's input vector of a car as a row
+ * (the columns col0.. of W taken: all of them, or the z columns), so that a block of samples meets a block of
+ * W's rows in one pass (dots); with identical cars the one W stays in cache */
+static void car_products(const vbi_ctx *c, const batch_work *bw, long col0, long kn, const double *B, int accumulate) {
     long rows = c->nf + c->ni, P = bw->P, nc = c->nc;
     for (long car = 0; car < nc; car++)
-        bmm(bw, rows, 0, kn, 0, c->w_matrix + car * c->w_stride + col0, c->nin, 1, B + car * kn * P, P,
-            bw->O + car * rows * P, P, P);
+        dots(B + car * P * kn, kn, P, c->w_matrix + car * c->w_stride + col0, c->nin, rows, kn, bw->O + car * rows * P,
+             1, P, accumulate);
 }
 
 /* R = the interface rows of O */
@@ -961,25 +1134,18 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
         vbi_ctx *c = cs[live[j]];
         for (long a = 0; a < nrow * 3; a++) c->phi_state[a] = bw->PS[a * P + j];
     }
-    /* the cars' input vectors (c, nin, P), row by row, each row's P columns in turn */
+    /* the cars' input vectors (c, P, nin): each sample's as its single run builds it (padding rows zero) */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
     for (long car = 0; car < nc; car++) {
-        for (long r = 0; r < nin; r++) {
-            double *dst = bw->WV + (car * nin + r) * P;
-            if (r >= col_phi && r < col_track) {
-                memcpy(dst, bw->PS + (car * ni * 3 + (r - col_phi)) * P, sizeof(double) * P);
-                continue;
-            }
-            for (long j = 0; j < L; j++) {
-                const vbi_ctx *c = cs[live[j]];
-                double x;
-                if (r < col_phi) x = c->state[(r / nf) * ntot + car * nf + r % nf];
-                else if (r < col_z) x = c->track[car * ni * 3 + (r - col_track)];
-                else x = c->z[car * nz + (r - col_z)];
-                dst[j] = x;
-            }
-            for (long j = L; j < P; j++) dst[j] = 0.0;
+        for (long j = 0; j < L; j++) {
+            const vbi_ctx *c = cs[live[j]];
+            double *wv = bw->WV + (car * P + j) * nin;
+            for (long k = 0; k < 3; k++) memcpy(wv + k * nf, c->state + k * ntot + car * nf, sizeof(double) * nf);
+            memcpy(wv + col_phi, c->phi_state + car * ni * 3, sizeof(double) * ni * 3);
+            memcpy(wv + col_track, c->track + car * ni * 3, sizeof(double) * ni * 3);
+            memcpy(wv + col_z, c->z + car * nz, sizeof(double) * nz);
         }
+        memset(bw->WV + (car * P + L) * nin, 0, sizeof(double) * (P - L) * nin);
     }
     /* bridge history */
     for (long n = 0; n < nb; n++) {
@@ -988,8 +1154,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
             bw->HB[n * P + t] = h0 * bw->X[(n * 3) * P + t] + h1 * bw->X[(n * 3 + 1) * P + t] + h2 * bw->X[(n * 3 + 2) * P + t];
     }
     /* solve 1 */
-    memset(bw->O, 0, sizeof(double) * rows * nc * P);
-    car_products(c0, bw, 0, nin, bw->WV);
+    car_products(c0, bw, 0, nin, bw->WV, 0);
     for (long car = 0; car < nc; car++) for (long a = 0; a < rows; a++) {
         double k = c0->w_const[car * c0->wc_stride + a];
         for (long t = 0; t < P; t++) bw->O[(car * rows + a) * P + t] += k;
@@ -1016,9 +1181,9 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
             vbi_ctx *c = cs[live[j]];
             for (long car = 0; car < nc; car++)
                 for (long a = 0; a < nz; a++)
-                    bw->DZ[(car * nz + a) * P + j] = c->z[car * nz + a] - bw->WV[(car * nin + col_z + a) * P + j];
+                    bw->DZ[(car * P + j) * nz + a] = c->z[car * nz + a] - bw->WV[(car * P + j) * nin + col_z + a];
         }
-        car_products(c0, bw, col_z, nz, bw->DZ);
+        car_products(c0, bw, col_z, nz, bw->DZ, 1);
         batch_r(c0, bw);
     }
     batch_refine(c0, bw);

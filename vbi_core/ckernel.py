@@ -42,8 +42,10 @@ def _arch_flags() -> list[tuple[str, int, list[str]]]:
     machine = platform.machine().lower()
     if machine in ("x86_64", "amd64"):
         return [("x86-64", 0, ["-march=x86-64", "-mtune=generic"]),
-                ("x86-64-v3", 3, ["-march=x86-64-v3", "-mtune=haswell"]),  # AVX2 + FMA
-                ("x86-64-v4", 4, ["-march=x86-64-v4", "-mtune=skylake-avx512"])]  # + AVX-512
+                # -std=c99 alone keeps a·b + c as two roundings; where the CPU has FMA the products of a
+                # step are multiply-adds (10-20 % of a step; the baseline's numbers stay as they are)
+                ("x86-64-v3", 3, ["-march=x86-64-v3", "-mtune=haswell", "-ffp-contract=fast"]),  # AVX2 + FMA
+                ("x86-64-v4", 4, ["-march=x86-64-v4", "-mtune=skylake-avx512", "-ffp-contract=fast"])]  # + AVX-512
     if machine in ("aarch64", "arm64"):
         return [("aarch64", 0, ["-march=armv8-a"])]
     return [("generic", 0, [])]
