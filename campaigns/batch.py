@@ -119,7 +119,7 @@ def _row(task, sc, full_sink, res, built: bool, wall: float, cpu: float) -> dict
     hist = None
     try:
         row["speed_m_s"] = float(sc.speed_m_s)
-        hist = fill_row(row, task, sc, res.summary, res.meta, full_sink.arrays(), res.history)
+        hist = fill_row(row, task, res.summary, full_sink, res.history)
     except Exception as exc:  # the crossing failed; the campaign goes on
         row, hist = failed_row(task, exc), None
     row["bridge_built"] = built

@@ -67,11 +67,17 @@ def prepare_crossing(sc: Scenario, train_name: str | None = None) -> Prepared:
 def simulate_crossing(sc: Scenario, train_name: str | None = None, keep_history: bool = False,
                       band_hz=(0.5, 40.0)):
     """Run to the end. Returns (summary, meta, full-rate index records, history or None)."""
+    res, full = _simulate(sc, train_name, keep_history, band_hz)
+    return res.summary, res.meta, full.arrays(), (res.history if keep_history else None)
+
+
+def _simulate(sc: Scenario, train_name: str | None, keep_history: bool, band_hz):
+    """The run of :func:`simulate_crossing`: its RunResult and its full-rate index sink."""
     full = ind.AssessmentSink(band_hz)  # the index records at every step; simulate's assessment uses it too
     prep = prepare_crossing(sc, train_name)
     res = simulate(sc, progress=False, keep_history=keep_history, every_step_sinks=[full], prepared=prep,
                    log=lambda line: None)
-    return res.summary, res.meta, full.arrays(), (res.history if keep_history else None)
+    return res, full
 
 
 def flatten_summary(summary: dict) -> dict:
@@ -112,9 +118,8 @@ def run_crossing(task: CrossingTask) -> dict:
     try:
         sc, train_name = build_scenario(task)
         row["speed_m_s"] = float(sc.speed_m_s)
-        summary, meta, full, history = simulate_crossing(sc, train_name, keep_history=bool(task.histories),
-                                                         band_hz=task.sperling_band_hz)
-        hist = fill_row(row, task, sc, summary, meta, full, history)
+        res, full = _simulate(sc, train_name, bool(task.histories), task.sperling_band_hz)
+        hist = fill_row(row, task, res.summary, full, res.history)
     except Exception as exc:  # the crossing failed; the campaign goes on
         row, hist = failed_row(task, exc), None
     # the worker builds each distinct bridge once (vbi_core.scenario caches it): say whether this one did
@@ -125,12 +130,13 @@ def run_crossing(task: CrossingTask) -> dict:
     return {"key": task.key, "row": row, "histories": hist}
 
 
-def fill_row(row: dict, task: CrossingTask, sc: Scenario, summary: dict, meta, full: dict, history) -> dict | None:
+def fill_row(row: dict, task: CrossingTask, summary: dict, full: ind.AssessmentSink, history) -> dict | None:
     """Add a finished crossing's peaks, indices and exceedance flags to ``row``; returns
-    the histories the campaign keeps (None when it keeps none).  Raises KeyError for an
-    unknown history name."""
+    the histories the campaign keeps (None when it keeps none).  ``full``: the run's
+    full-rate index sink, of band ``task.sperling_band_hz`` (its indices are the ones the
+    summary's assessment computed).  Raises KeyError for an unknown history name."""
     row.update(flatten_summary(summary))
-    row.update(ind.crossing_indices(summary, meta, full, sc.dt_s, task.sperling_band_hz))
+    row.update(full.indices(summary))
     row.update(ind.exceedance_flags(row, task.limits))
     want = task.histories
     if not want:

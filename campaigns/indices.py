@@ -1,7 +1,7 @@
 """The indices engineers check after a crossing, and their limits (named and cited).
 
-The indices and limits live in one module, :mod:`vbi_core.assessment` (numpy
-only), which a single run's ``summary.json`` ``assessment`` block uses too; this
+The indices and limits live in one module, :mod:`vbi_core.assessment` (numpy;
+scipy.fft for the transforms), which a single run's ``summary.json`` ``assessment`` block uses too; this
 module re-exports them for campaigns and adds the user limits of a campaign
 file (:func:`limits_for`).  The definitions, codes and clauses are written down
 in :mod:`vbi_core.assessment` and docs/campaigns.md.

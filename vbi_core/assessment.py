@@ -1,7 +1,7 @@
 """The indices engineers check after a run, and their limits (named and cited).
 
-One module (numpy only) for a single run (``summary.json``'s ``assessment``
-block, :class:`AssessmentSink` and :func:`assess`) and for campaigns
+One module (numpy; scipy.fft for the transforms) for a single run (``summary.json``'s
+``assessment`` block, :class:`AssessmentSink` and :func:`assess`) and for campaigns
 (``campaigns.indices`` re-exports it; every crossing row and ``exceeds.*``
 column comes from :func:`crossing_indices` here).
 
@@ -81,6 +81,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .derived import per_object
 from .record import SampleBlock
 from .sinks import RunMeta, Sink
 
@@ -197,6 +198,15 @@ def sperling_index(amplitudes_m_s2, f_hz, direction: str) -> float:
     return float(np.sum(w10) ** 0.1)
 
 
+def _fft():
+    """scipy.fft: the same pocketfft transforms as numpy.fft (the same numbers to the bit with
+    numpy 2), but it keeps the plans; a crossing's records are of a length with a large prime
+    factor (20 674 steps = 2 · 10 337), whose Bluestein plan numpy makes again at every call."""
+    from scipy import fft
+
+    return fft
+
+
 def sperling_from_history(accel_m_s2, dt_s: float, direction: str, band_hz=(0.5, 40.0)) -> float:
     """Sperling index of an acceleration record (uniform step ``dt_s``)."""
     a = np.asarray(accel_m_s2, float)
@@ -204,7 +214,7 @@ def sperling_from_history(accel_m_s2, dt_s: float, direction: str, band_hz=(0.5,
     n = a.size
     if n < 4:
         return float("nan")
-    x = np.fft.rfft(a - a.mean())
+    x = _fft().rfft(a - a.mean())
     f = np.fft.rfftfreq(n, dt_s)
     amp = 2.0 * np.abs(x) / n
     if n % 2 == 0:
@@ -245,12 +255,13 @@ def lowpass_fft(x, dt_s: float, f_cut_hz: float, axis: int = 0) -> np.ndarray:
     if n == 0:
         return x.copy()
     m = 2 * n
-    X = np.fft.rfft(x, n=m, axis=axis)
+    fft = _fft()
+    X = fft.rfft(x, n=m, axis=axis)
     f = np.fft.rfftfreq(m, dt_s)
     shape = [1] * x.ndim
     shape[axis] = f.size
     X = X * (f <= f_cut_hz).reshape(shape)
-    y = np.fft.irfft(X, n=m, axis=axis)
+    y = fft.irfft(X, n=m, axis=axis)
     return np.take(y, np.arange(n), axis=axis)
 
 
@@ -371,13 +382,58 @@ def span_table(bridge) -> list[tuple[float, float]]:
 #: rows per product in _abs_peak: m * n * k at most this keeps OpenBLAS on one thread (its
 #: threshold is 4 * 65536), so the check does not compete with the time loop for the cores
 _GEMM_SINGLE_THREAD = 200_000
+#: values per product's result in _abs_peak where BLAS runs on one thread anyway: small enough that
+#: |q @ shapes| and its max stay in the L2 cache (a whole block's result is ~1.4 MB and runs slower);
+#: 8 to 32 rows of the paper-2014 deck grid give the same peaks to the bit (measured; 64 do not)
+_RESULT_IN_CACHE = 11_000
 
 
-def _abs_peak(q: np.ndarray, shapes: np.ndarray, peak: np.ndarray) -> None:
-    """peak = max(peak, max over rows of |q @ shapes|), in row chunks small enough for one BLAS thread."""
-    rows = max(1, _GEMM_SINGLE_THREAD // max(1, shapes.shape[0] * shapes.shape[1]))
+def _blas_single_thread() -> bool:
+    """Whether OpenBLAS (numpy's) was started on one thread: it reads OPENBLAS_NUM_THREADS,
+    else GOTO_NUM_THREADS, else OMP_NUM_THREADS (``vbi`` and the campaign workers set them to 1)."""
+    import os
+
+    for name in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
+        value = os.environ.get(name, "").strip()
+        if value:
+            return value == "1"
+    return os.cpu_count() == 1
+
+
+def _peak_rows(shapes: np.ndarray) -> int:
+    """Rows per product of :func:`_abs_peak`: few enough for one BLAS thread unless BLAS has only one."""
+    k, n = shapes.shape
+    rows = max(1, _RESULT_IN_CACHE // max(1, n))
+    if not _blas_single_thread():
+        rows = min(rows, _GEMM_SINGLE_THREAD // max(1, k * n))
+    return max(1, rows)
+
+
+def _abs_peak(q: np.ndarray, shapes: np.ndarray, peak: np.ndarray, rows: int | None = None) -> None:
+    """peak = max(peak, max over rows of |q @ shapes|), ``rows`` rows per product (default :func:`_peak_rows`)."""
+    rows = rows or _peak_rows(shapes)
     for i in range(0, q.shape[0], rows):
         np.maximum(peak, np.abs(q[i:i + rows] @ shapes).max(axis=0), out=peak)
+
+
+def _deck_grid(br) -> dict:
+    """The deflection grid (1 m, on the spans) and the twist grid of a bridge, with the
+    vertical mode shapes and the 3 m twist of the torsion shapes there (modes, points)."""
+    spans = span_table(br)
+    x0, x1 = br.start_m, br.end_m
+    xs = np.arange(x0, x1 + 1e-9, GRID_STEP_M)
+    xs = xs[[any(a - 1e-9 <= x <= b + 1e-9 for a, b in spans) for x in xs]]
+    span_of = np.array([next(i for i, (a, b) in enumerate(spans) if a - 1e-9 <= x <= b + 1e-9) for x in xs],
+                       dtype=int)
+    v_cols = np.flatnonzero(np.abs(br.vertical).max(axis=0) > 0) if br.n_modes else np.zeros(0, int)
+    V = np.array([np.interp(xs, br.x_m, br.vertical[:, n]) for n in v_cols]).reshape(len(v_cols), xs.size)
+    t_cols = np.flatnonzero(np.abs(br.torsion).max(axis=0) > 0) if br.n_modes else np.zeros(0, int)
+    xt = np.arange(x0 - TWIST_BASE_M, x1 + 1e-9, GRID_STEP_M)
+    th = [np.interp(xt + TWIST_BASE_M, br.x_m, br.torsion[:, n], left=0.0, right=0.0)
+          - np.interp(xt, br.x_m, br.torsion[:, n], left=0.0, right=0.0) for n in t_cols]
+    T = TWIST_GAUGE_M * np.array(th).reshape(len(t_cols), xt.size)
+    return {"spans": spans, "x_defl": xs, "span_of": span_of, "v_cols": v_cols, "V": V, "x_twist": xt,
+            "t_cols": t_cols, "T": T}
 
 
 class AssessmentSink(Sink):
@@ -394,38 +450,29 @@ class AssessmentSink(Sink):
 
     def open(self, meta: RunMeta) -> None:
         super().open(meta)
-        br = meta.bridge
         self.rows = {k: [] for k in INDEX_FIELDS}
-        self.spans = span_table(br)
-        x0, x1 = br.start_m, br.end_m
-        xs = np.arange(x0, x1 + 1e-9, GRID_STEP_M)
-        xs = xs[[any(a - 1e-9 <= x <= b + 1e-9 for a, b in self.spans) for x in xs]]
-        self.x_defl = xs
-        self.span_of = np.array([next(i for i, (a, b) in enumerate(self.spans) if a - 1e-9 <= x <= b + 1e-9) for x in xs],
-                                dtype=int)
-        self.v_cols = np.flatnonzero(np.abs(br.vertical).max(axis=0) > 0) if br.n_modes else np.zeros(0, int)
-        self.V = np.array([np.interp(xs, br.x_m, br.vertical[:, n]) for n in self.v_cols]).reshape(len(self.v_cols), xs.size)
-        self.t_cols = np.flatnonzero(np.abs(br.torsion).max(axis=0) > 0) if br.n_modes else np.zeros(0, int)
-        xt = np.arange(x0 - TWIST_BASE_M, x1 + 1e-9, GRID_STEP_M)
-        self.x_twist = xt
-        th = [np.interp(xt + TWIST_BASE_M, br.x_m, br.torsion[:, n], left=0.0, right=0.0)
-              - np.interp(xt, br.x_m, br.torsion[:, n], left=0.0, right=0.0) for n in self.t_cols]
-        self.T = TWIST_GAUGE_M * np.array(th).reshape(len(self.t_cols), xt.size)
-        self.w_abs = np.zeros(xs.size)
-        self.twist_abs = np.zeros(xt.size)
+        grid = per_object("deck_grid", meta.bridge, _deck_grid)
+        self.spans = grid["spans"]
+        self.x_defl, self.span_of, self.v_cols, self.V = grid["x_defl"], grid["span_of"], grid["v_cols"], grid["V"]
+        self.x_twist, self.t_cols, self.T = grid["x_twist"], grid["t_cols"], grid["T"]
+        self.v_rows, self.t_rows = _peak_rows(self.V), _peak_rows(self.T)  # per run: it reads the environment
+        self.w_abs = np.zeros(self.x_defl.size)
+        self.twist_abs = np.zeros(self.x_twist.size)
         self.v_max = 0.0
+        self._indices = None  # crossing_indices of the finished run (see indices())
         self.times = {"leading_axle_enters_s": None, "leading_axle_leaves_s": None,
                       "last_axle_enters_s": None, "last_axle_leaves_s": None}
 
     def write_block(self, b: SampleBlock) -> None:
+        self._indices = None
         d = b.data
         for k in INDEX_FIELDS:
             self.rows[k].append(np.array(d[k], copy=True))
         q = d["modal_displacement"]
         if self.v_cols.size and self.x_defl.size:
-            _abs_peak(q[:, self.v_cols], self.V, self.w_abs)
+            _abs_peak(q[:, self.v_cols], self.V, self.w_abs, self.v_rows)
         if self.t_cols.size:
-            _abs_peak(q[:, self.t_cols], self.T, self.twist_abs)
+            _abs_peak(q[:, self.t_cols], self.T, self.twist_abs, self.t_rows)
         self.v_max = max(self.v_max, float(np.max(d["speed_m_s"])))
         wp = d["wheelset_position_m"].reshape(len(b), -1)
         with np.errstate(all="ignore"):
@@ -474,9 +521,18 @@ class AssessmentSink(Sink):
         out["deck"] = self.deck()
         return out
 
+    def indices(self, summary: dict) -> dict:
+        """:func:`crossing_indices` of the finished run (its dt, this sink's Sperling band),
+        computed once: the summary's assessment and a campaign row both take them, and
+        they cost an FFT of every full-rate record."""
+        if self._indices is None:
+            self._indices = crossing_indices(summary, self.meta, self.arrays(), self.meta.dt_s, self.band_hz)
+        return self._indices
+
     def assessment(self, summary: dict) -> dict:
         """The ``assessment`` block of ``summary.json`` (see :func:`assess`)."""
-        return assess(summary, self.meta, self.arrays(), self.meta.dt_s, self.band_hz, self.times)
+        return assess(summary, self.meta, self.arrays(), self.meta.dt_s, self.band_hz, self.times,
+                      indices=self.indices(summary))
 
 
 def assessment_sink(full_rate: list) -> AssessmentSink:
@@ -494,7 +550,8 @@ def _val(x):
     return None if x is None or isinstance(x, str) or not math.isfinite(float(x)) else float(x)
 
 
-def assess(summary: dict, meta, full: dict, dt_s: float, band_hz=(0.5, 40.0), times: dict | None = None) -> dict:
+def assess(summary: dict, meta, full: dict, dt_s: float, band_hz=(0.5, 40.0), times: dict | None = None,
+           indices: dict | None = None) -> dict:
     """Every limit of :data:`LIMITS` checked against one run.
 
     ``checks[name]``: ``quantity``, ``value`` and ``limit`` (in ``unit``),
@@ -502,8 +559,9 @@ def assess(summary: dict, meta, full: dict, dt_s: float, band_hz=(0.5, 40.0), ti
     (value <= limit) and ``where`` (station, car, span or position); value,
     utilisation and pass are null where the index does not apply (e.g. no
     car body).  Deck twist and deflection are given in mm/3 m and m against
-    their limit for this run (the campaign column is their ratio)."""
-    row = crossing_indices(summary, meta, full, dt_s, band_hz)
+    their limit for this run (the campaign column is their ratio).  ``indices``: what
+    :func:`crossing_indices` gives for these arguments, where the caller has it already."""
+    row = indices if indices is not None else crossing_indices(summary, meta, full, dt_s, band_hz)
     deck = full.get("deck") or {}
     stations = summary["bridge"]["stations"]
     cars = summary["vehicles"]

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .constants import CREEP_SPEED_FLOOR_M_S
+from .derived import per_object
 from .step_state import RECORDED, StepState
 from .system import INTERFACE_ROLL, INTERFACE_Y, INTERFACE_Z
 from .wheel_rail import WheelRailParameters, contact_forces
@@ -92,7 +93,12 @@ class _Rows:
 
 
 def station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
-    """(stations, modes) vertical and lateral mode shapes at the output stations."""
+    """(stations, modes) vertical and lateral mode shapes at the output stations (read-only:
+    made once per bridge, which every crossing of a campaign shares)."""
+    return per_object("station_shapes", bridge, _station_shapes)
+
+
+def _station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
     br = bridge
     xs = np.array([s.x_m for s in br.stations], dtype=float)
     vertical = np.array(
@@ -201,25 +207,28 @@ class Recorder:
         """The responses of rows ``sl``, computed when a sink reads them: a full-rate
         sink that reads a few fields (the limit checks) does not pay for the wheel
         forces, and output-rate sinks get them only on the rows they keep."""
-        inputs = {name: getattr(rows, name)[sl].copy() for name in ("t", "pos", "v", *(f.name for f in RECORDED))}
+        inputs = {name: getattr(rows, name)[sl].copy()
+                  for name in ("t", "pos", "v", *(f.name for f in RECORDED if f.name != "state"))}
+        # no response reads the velocities: the displacements and accelerations only, a third less to copy
+        inputs["state_qa"] = rows.state[sl, ::2].copy()
         return SampleBlock(_LazyFields(self, inputs, rows.system))
 
     def _base(self, d: dict, sys_) -> dict:
         """Everything but the wheel forces: time, position, the deck, the car bodies, the modes."""
         lay = self.st.layout
         n_c = lay.n_cars
-        state = d["state"]
+        state = d["state_qa"]  # [q; a] of the recorded state (see _compute)
         n_t = state.shape[0]
         n_vf = n_c * lay.n_free
         zb = state[:, :, n_vf:]
-        zf = state[:, :, :n_vf].reshape(n_t, 3, n_c, lay.n_free).transpose(0, 2, 1, 3)
-        q_b, a_b = zb[:, 0], zb[:, 2]
+        zf = state[:, :, :n_vf].reshape(n_t, 2, n_c, lay.n_free).transpose(0, 2, 1, 3)
+        q_b, a_b = zb[:, 0], zb[:, 1]
         slots = self.carbody_slots
         disp = np.full((n_t, n_c, 5), np.nan)
         acc = np.full((n_t, n_c, 5), np.nan)
         cars, coords = np.nonzero(slots >= 0)
         disp[:, cars, coords] = zf[:, cars, 0, slots[cars, coords]]
-        acc[:, cars, coords] = zf[:, cars, 2, slots[cars, coords]]
+        acc[:, cars, coords] = zf[:, cars, 1, slots[cars, coords]]
         pos = d["pos"]
         x = pos[:, None, None] + lay.wheelset_offsets_m[None]
         return {
@@ -241,7 +250,7 @@ class Recorder:
         """The wheel–rail forces and the wheelsets' lateral shift: the costly part."""
         st, lay = self.st, self.st.layout
         n_c, n_w = lay.n_cars, lay.n_wheelsets
-        n_t = d["state"].shape[0]
+        n_t = len(d["t"])
         # interface forces of the track on each car: λ = D u − r
         lam = np.einsum("cij,tcj->tci", sys_.d_ii, d["u"]) - d["r"]
         lam = lam.reshape(n_t, n_c, n_w, 3)

@@ -24,6 +24,7 @@ from . import ckernel
 from .bridge.modal import ModalBridge
 from .constants import CREEP_SPEED_FLOOR_M_S, DIVERGENCE_LIMIT, SPEED_REBUILD_TOLERANCE
 from .contract import FAST_CAPABILITIES, WheelLayout
+from .derived import per_object
 from .errors import ScenarioError, SimulationError
 from .irregularity import StreamingIrregularity, TrackIrregularity
 from .newmark import Newmark
@@ -92,9 +93,10 @@ class Stepper:
             raise ScenarioError(f"refresh_steps must be >= 1, got {refresh_steps}")
         self.train = train
         self.bridge = bridge
-        self.layout: CarLayout = build_layout(train)
+        # the same for every crossing of the train (a campaign's): built once per train object
+        self.layout: CarLayout = per_object("layout", train, build_layout)
         lay = self.layout
-        q_static, self.static_wheelset_load_N = static_state(lay)
+        q_static, self.static_wheelset_load_N = per_object("static_state", lay, static_state)
         self.contact = build_contact_model(lay, self.static_wheelset_load_N, contact_table)
         self.half_gauge_m = float(contact_table.a_m) if contact_table is not None else 0.75
         self.r0_m = float(contact_table.r0_m) if contact_table is not None else 0.0

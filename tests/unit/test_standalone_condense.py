@@ -57,7 +57,8 @@ def lib(c_library):
 
 
 def _arrays(layout, contact, omega, zeta):
-    """The inputs as the C function reads them (float64, C order), kept alive by the dict."""
+    """The inputs as the C function reads them (float64, C order), kept alive by the dict; copies,
+    which a test may edit (the layout's own arrays are read-only: every stepper of the train shares them)."""
     a = {
         "mass_e": layout.mass_e, "damping_e": layout.damping_e, "stiffness_e": layout.stiffness_e,
         "load_e": layout.load_e, "free_valid": layout.free_valid, "omega": omega, "zeta": zeta,
@@ -66,7 +67,7 @@ def _arrays(layout, contact, omega, zeta):
         p = contact.params
         a.update(contact_mask=contact.mask, f11=p.f11_N, f12=p.f12_N_m, f22=p.f22_N_m2, f33=p.f33_N,
                  static_load=p.static_load_N)
-    return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in a.items()}
+    return {k: np.array(v, dtype=np.float64, order="C") for k, v in a.items()}
 
 
 def _run_c(lib, layout, contact, omega, zeta, dt_s, speed_m_s, arrays=None):

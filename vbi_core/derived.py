@@ -1,0 +1,53 @@
+"""Tables derived from a bridge or a train, built once per object.
+
+vbi_core.scenario builds each distinct bridge and train once and shares the
+objects, so every crossing of a campaign gets the same ones; what each crossing
+derived from them again (the mode shapes at the output stations, the deck grids
+of the assessment, the train's padded layout) is kept here, beside the object it
+came from.  Entries hold the object itself, so an id is never reused while its
+entry lives; their arrays are made read-only, since every run shares them."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+
+import numpy as np
+
+__all__ = ["per_object"]
+
+#: entries kept (a few kinds for each of the bridges and trains vbi_core.scenario keeps)
+CACHE_SIZE = 32
+
+_CACHE: OrderedDict = OrderedDict()
+
+
+def per_object(kind: str, obj, build):
+    """``build(obj)``, once per (``kind``, object); the arrays in it read-only."""
+    key = (kind, id(obj))
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0] is obj:
+        _CACHE.move_to_end(key)
+        return hit[1]
+    value = build(obj)
+    _freeze(value)
+    _CACHE[key] = (obj, value)
+    while len(_CACHE) > CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return value
+
+
+def _freeze(value, nested: bool = True) -> None:
+    """Make the arrays of a table (an array, or a tuple, dict or dataclass of them) read-only;
+    not those of a dataclass within (a layout's vehicles belong to the train)."""
+    if isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    elif isinstance(value, (tuple, list)):
+        for v in value:
+            _freeze(v, nested)
+    elif isinstance(value, dict):
+        for v in value.values():
+            _freeze(v, nested)
+    elif nested and dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for f in dataclasses.fields(value):
+            _freeze(getattr(value, f.name), nested=False)
