@@ -256,6 +256,28 @@ static void prefetch_bytes(const void *p, long bytes) {
     for (long off = 0; off < bytes; off += 64) __builtin_prefetch(q + off, 0, 3);
 }
 
+/* The row of the three mode tables a wheel at x (table index tk) reaches next */
+static void prefetch_mode_rows(const vbi_ctx *c, double x, double speed, double tk) {
+    long nb = c->nb;
+    double ta = (x + speed * VBI_LOOKAHEAD_S) * c->mode_scale + c->mode_offset;
+    if (ta > tk + 1.0 && ta > 0.0 && ta < (double)(c->mode_n + 1)) {
+        long row = (long)ta + 1;
+        prefetch_bytes(c->mode_base + row * 3 * nb, sizeof(double) * 3 * nb);
+        prefetch_bytes(c->mode_d1_base + row * 3 * nb, sizeof(double) * 3 * nb);
+        prefetch_bytes(c->mode_d2_base + row * 3 * nb, sizeof(double) * 3 * nb);
+    }
+}
+
+/* The rows of the irregularity table a wheel at x reaches next */
+static void prefetch_track_row(const vbi_ctx *c, double x, double speed) {
+    double ta = (x + speed * VBI_LOOKAHEAD_S) * c->track_scale + c->track_offset;
+    if (ta > 0.0 && ta < (double)(c->track_n + 1)) {
+        long row = (long)ta;
+        prefetch_bytes(c->track_base + row * 9, sizeof(double) * 18);
+        prefetch_bytes(c->track_diff + row * 9, sizeof(double) * 18);
+    }
+}
+
 /* A wheelset's three rows of Φ at fractional table index t into dst (as gather_rows), and while they are
  * in registers the rows' dot products with the bridge's q, v, a of the last step into ps (3 × 3) */
 static void gather_state(const vbi_ctx *c, double t, double *restrict dst, double *restrict ps) {
@@ -303,25 +325,13 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
             c->on_bridge[k] = on;
             if (on) gather_state(c, tk, c->phi + k * 3 * nb, c->phi_state + k * 9);
             else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
-            /* the row this wheel reaches next, of the three mode tables */
-            double ta = (x + speed * VBI_LOOKAHEAD_S) * c->mode_scale + c->mode_offset;
-            if (ta > tk + 1.0 && ta > 0.0 && ta < (double)(c->mode_n + 1)) {
-                long row = (long)ta + 1;
-                prefetch_bytes(c->mode_base + row * 3 * nb, sizeof(double) * 3 * nb);
-                prefetch_bytes(c->mode_d1_base + row * 3 * nb, sizeof(double) * 3 * nb);
-                prefetch_bytes(c->mode_d2_base + row * 3 * nb, sizeof(double) * 3 * nb);
-            }
+            prefetch_mode_rows(c, x, speed, tk);
         }
         if (!on) for (long j = 0; j < 9; j++) c->phi_state[k * 9 + j] = 0.0;
         else if (!gather_modes) phi_state_rows(c, c->phi + k * 3 * nb, c->phi_state + k * 9);
         if (!external_track) {
             track_at(c, k, x, speed, accel);
-            double ta = (x + speed * VBI_LOOKAHEAD_S) * c->track_scale + c->track_offset;
-            if (ta > 0.0 && ta < (double)(c->track_n + 1)) {
-                long row = (long)ta;
-                prefetch_bytes(c->track_base + row * 9, sizeof(double) * 18);
-                prefetch_bytes(c->track_diff + row * 9, sizeof(double) * 18);
-            }
+            prefetch_track_row(c, x, speed);
         }
         if (!on) continue;
         /* convective terms: the wheel moves over the deflected deck; Φ' and Φ''
@@ -1056,11 +1066,15 @@ static void batch_recover(const vbi_ctx *c, batch_work *bw) {
 /* The track state of one sample at the new position (its own table; no convective terms) */
 static void track_state(vbi_ctx *c, double position, double speed, double accel) {
     long nrows = c->nc * c->nw;
-    for (long k = 0; k < nrows; k++) track_at(c, k, position + c->offsets[k], speed, accel);
+    for (long k = 0; k < nrows; k++) {
+        double x = position + c->offsets[k];
+        track_at(c, k, x, speed, accel);
+        prefetch_track_row(c, x, speed);
+    }
 }
 
 /* The mode shapes at the new position (shared) */
-static void mode_shapes(vbi_ctx *c, double position) {
+static void mode_shapes(vbi_ctx *c, double position, double speed) {
     long nrows = c->nc * c->nw, nb = c->nb;
     for (long k = 0; k < nrows; k++) {
         double x = position + c->offsets[k];
@@ -1069,6 +1083,7 @@ static void mode_shapes(vbi_ctx *c, double position) {
         c->on_bridge[k] = on;
         if (on) gather_rows(c->mode_base, 3 * nb, tk, c->phi + k * 3 * nb);
         else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
+        prefetch_mode_rows(c, x, speed, tk);
     }
 }
 
@@ -1269,7 +1284,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
         int refresh = !s_inv_valid || since >= refresh_steps;
         long L = 0;
         for (long s = 0; s < ns; s++) if (!codes[s]) live[L++] = s;
-        mode_shapes(c0, pos);
+        mode_shapes(c0, pos, v);
         for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
             s_inv_valid = vbi_refresh(c0) == 0;
