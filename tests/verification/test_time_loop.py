@@ -135,6 +135,17 @@ def test_mixed_train_time_loop_equals_the_numpy_step(numpy_path):
     _compare_runs(sc, numpy_path, train=train, every_step_history=True)
 
 
+def test_five_identical_cars_time_loop_equals_the_numpy_step(numpy_path):
+    # the kernel puts identical cars side by side against their shared matrices in blocks of four: five cars
+    # leave one car to the remainder path, and the cars' runs of on-bridge rows end inside the blocks
+    train = make_train([car_23dof()] * 5)
+    sc = load_scenario("train-simple-span").with_overrides(duration_s=1.2)
+    st, _, peaks = _compare_runs(sc, numpy_path, train=train, every_step_history=True)
+    assert st.dims.n_cars == 5 and st.kernel == "c"
+    assert st._kernel.ctx.w_stride == 0  # one shared car matrix: the blocked path ran
+    assert peaks.q_max.max() > 100.0
+
+
 def test_varying_speed_time_loop_equals_the_numpy_step(numpy_path):
     # braking from 100 to 60 km/h: the condensed system is rebuilt every 2 % of speed,
     # so blocks split at each rebuild
