@@ -379,34 +379,16 @@ def span_table(bridge) -> list[tuple[float, float]]:
     return [(a, b) for a, b in zip(ends[:-1], ends[1:]) if b > a]
 
 
-#: rows per product in _abs_peak: m * n * k at most this keeps OpenBLAS on one thread (its
-#: threshold is 4 * 65536), so the check does not compete with the time loop for the cores
-_GEMM_SINGLE_THREAD = 200_000
-#: values per product's result in _abs_peak where BLAS runs on one thread anyway: small enough that
-#: |q @ shapes| and its max stay in the L2 cache (a whole block's result is ~1.4 MB and runs slower);
-#: 8 to 32 rows of the paper-2014 deck grid give the same peaks to the bit (measured; 64 do not)
+#: values per product's result in _abs_peak: small enough that |q @ shapes| and its max stay in the L2
+#: cache (a whole block's result is ~1.4 MB and runs slower).  The chunk does not depend on the machine's
+#: thread settings, so a run's peaks do not either (8 to 32 rows of the paper-2014 deck grid give the same
+#: peaks to the bit; 64 do not); vbi and the campaign workers run BLAS on one thread
 _RESULT_IN_CACHE = 11_000
 
 
-def _blas_single_thread() -> bool:
-    """Whether OpenBLAS (numpy's) was started on one thread: it reads OPENBLAS_NUM_THREADS,
-    else GOTO_NUM_THREADS, else OMP_NUM_THREADS (``vbi`` and the campaign workers set them to 1)."""
-    import os
-
-    for name in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
-        value = os.environ.get(name, "").strip()
-        if value:
-            return value == "1"
-    return os.cpu_count() == 1
-
-
 def _peak_rows(shapes: np.ndarray) -> int:
-    """Rows per product of :func:`_abs_peak`: few enough for one BLAS thread unless BLAS has only one."""
-    k, n = shapes.shape
-    rows = max(1, _RESULT_IN_CACHE // max(1, n))
-    if not _blas_single_thread():
-        rows = min(rows, _GEMM_SINGLE_THREAD // max(1, k * n))
-    return max(1, rows)
+    """Rows per product of :func:`_abs_peak`."""
+    return max(1, _RESULT_IN_CACHE // max(1, shapes.shape[1]))
 
 
 def _abs_peak(q: np.ndarray, shapes: np.ndarray, peak: np.ndarray, rows: int | None = None) -> None:
@@ -455,7 +437,7 @@ class AssessmentSink(Sink):
         self.spans = grid["spans"]
         self.x_defl, self.span_of, self.v_cols, self.V = grid["x_defl"], grid["span_of"], grid["v_cols"], grid["V"]
         self.x_twist, self.t_cols, self.T = grid["x_twist"], grid["t_cols"], grid["T"]
-        self.v_rows, self.t_rows = _peak_rows(self.V), _peak_rows(self.T)  # per run: it reads the environment
+        self.v_rows, self.t_rows = _peak_rows(self.V), _peak_rows(self.T)
         self.w_abs = np.zeros(self.x_defl.size)
         self.twist_abs = np.zeros(self.x_twist.size)
         self.v_max = 0.0
