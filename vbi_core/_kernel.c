@@ -541,6 +541,13 @@ static void interface_residual(vbi_ctx *c, long car, const long *run, long m0, l
         }
 }
 
+/* The end of the runs m0.. that belong to the car of run m0 (bridge_runs never lets a run cross cars) */
+static long car_runs_end(const vbi_ctx *c, const long *run, long nrun, long m0) {
+    long car = run[2 * m0] / c->ni, m1 = m0;
+    while (m1 < nrun && run[2 * m1] / c->ni == car) m1++;
+    return m1;
+}
+
 /* u = Φ q, then res = Φᵀ (r − D u), car by car: the second product reads the car's rows of Φ
  * while the first has left them in L1 (one sweep of Φ through the caches instead of two) */
 static void times_then_residual(vbi_ctx *c, const long *run, long nrun, const double *q, double *res) {
@@ -548,12 +555,12 @@ static void times_then_residual(vbi_ctx *c, const long *run, long nrun, const do
     memset(c->u, 0, sizeof(double) * c->nc * ni);
     for (long n = 0; n < nb; n++) res[n] = 0.0;
     for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
-        long car = run[2 * m0] / ni;
-        for (m1 = m0; m1 < nrun && run[2 * m1] / ni == car; m1++) {
-            long a0 = run[2 * m1];
-            dots(q, nb, 1, c->phi + a0 * nb, nb, run[2 * m1 + 1] - a0, nb, c->u + a0, 0, 1, 0);
+        m1 = car_runs_end(c, run, nrun, m0);
+        for (long m = m0; m < m1; m++) {
+            long a0 = run[2 * m];
+            dots(q, nb, 1, c->phi + a0 * nb, nb, run[2 * m + 1] - a0, nb, c->u + a0, 0, 1, 0);
         }
-        interface_residual(c, car, run, m0, m1);
+        interface_residual(c, run[2 * m0] / ni, run, m0, m1);
         phi_t(c, run + 2 * m0, m1 - m0, c->tmp, res);
     }
 }
@@ -570,9 +577,8 @@ static void refine_apply(vbi_ctx *c, double *res) {
  * q_b += S0⁻¹ (h_b − Λ q_b + Φᵀ (r − D u)) */
 static void refine(vbi_ctx *c, const long *run, long nrun) {
     for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
-        long car = run[2 * m0] / c->ni;
-        for (m1 = m0; m1 < nrun && run[2 * m1] / c->ni == car; m1++) {}
-        interface_residual(c, car, run, m0, m1);
+        m1 = car_runs_end(c, run, nrun, m0);
+        interface_residual(c, run[2 * m0] / c->ni, run, m0, m1);
     }
     for (long n = 0; n < c->nb; n++) c->rhs[n] = 0.0;
     phi_t(c, run, nrun, c->tmp, c->rhs);
