@@ -608,6 +608,28 @@ def _vrs(path):
     return {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
 
 
+def _track_into_bridge(bridge_fmu, track_fmu, speed_m_s: float, *, bridge_speed: bool = False):
+    """A libcosim execution of the irregularity-source FMU feeding the bridge FMU's irregularity inputs
+    (the source starts at the bridge's start position, -0.5 m, scale 2); ``bridge_speed``: also give the
+    bridge its speed input (the standalone FMU has no speed parameter).  Returns (execution, bridge slave,
+    last-value observer, the bridge's value references)."""
+    CosimExecution, CosimObserver, CosimLocalSlave = _libcosim()
+    bvr, ivr = _vrs(bridge_fmu), _vrs(track_fmu)
+    ex = CosimExecution.from_step_size(int(round(H * 1e9)))
+    b = ex.add_local_slave(CosimLocalSlave(fmu_path=str(bridge_fmu), instance_name="bridge"))
+    i = ex.add_local_slave(CosimLocalSlave(fmu_path=str(track_fmu), instance_name="track"))
+    if bridge_speed:
+        ex.real_initial_value(b, bvr["speed_m_s"], speed_m_s)
+    ex.real_initial_value(i, ivr["speed_m_s"], speed_m_s)
+    ex.real_initial_value(i, ivr["start_position_m"], -0.5)
+    ex.real_initial_value(i, ivr["scale"], 2.0)
+    for name in IRR:
+        ex.connect_real_variables(i, ivr[name], b, bvr[name])
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    return ex, b, obs, bvr
+
+
 def test_bridge_fmu_runs_under_libcosim(fmus):
     CosimExecution, CosimObserver, CosimLocalSlave = _libcosim()
     vr = _vrs(fmus["fryba"])
@@ -629,19 +651,8 @@ def test_bridge_fmu_runs_under_libcosim(fmus):
 def test_cosimulation_irregularity_source_to_bridge_in_libcosim(fmus, car23_scenario):
     """Source FMU -> bridge FMU in libcosim == the stepper fed the signal the bridge received,
     and that signal is the source's track at the bridge's position."""
-    CosimExecution, CosimObserver, CosimLocalSlave = _libcosim()
-    bvr, ivr = _vrs(fmus["car23"]), _vrs(fmus["track"])
     v = load_scenario(car23_scenario).speed_at(0.0)
-    ex = CosimExecution.from_step_size(int(round(H * 1e9)))
-    b = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmus["car23"]), instance_name="bridge"))
-    i = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmus["track"]), instance_name="track"))
-    ex.real_initial_value(i, ivr["speed_m_s"], v)
-    ex.real_initial_value(i, ivr["start_position_m"], -0.5)  # the bridge's start position
-    ex.real_initial_value(i, ivr["scale"], 2.0)
-    for name in IRR:
-        ex.connect_real_variables(i, ivr[name], b, bvr[name])
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
+    ex, b, obs, bvr = _track_into_bridge(fmus["car23"], fmus["track"], v)
     names = ["position_m", "car1_carbody_lateral_accel_m_s2", "car1_carbody_vertical_accel_m_s2",
              "leading_wheel_Q_left_N", "leading_wheel_P_right_N", "station_span1_mid_lateral_m",
              "max_derailment_coefficient"]

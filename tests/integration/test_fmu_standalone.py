@@ -420,26 +420,15 @@ def test_a_lifecycle_under_valgrind_has_no_invalid_access_or_leak(built, tmp_pat
 def test_standalone_bridge_fed_by_the_irregularity_source_in_libcosim(built, car23_scenario, tmp_path):
     """OSP libcosim as the master: the track-irregularity source FMU → the standalone bridge FMU
     equals the stepper fed the signal the bridge received."""
-    from test_fmu import Direct, _libcosim, _vrs
+    from test_fmu import Direct, _track_into_bridge
 
     from fmu import build_irregularity_fmu
 
-    CosimExecution, CosimObserver, CosimLocalSlave = _libcosim()
+    pytest.importorskip("libcosimpy")
     track_fmu = build_irregularity_fmu(tmp_path / "track.fmu", spectrum="FRA6", seed=7, track_start_m=-0.5,
                                        integrate_speed=True, start_position_m=0.0)
-    bvr, ivr = _vrs(built["native2"]), _vrs(track_fmu)
     v = load_scenario(car23_scenario).speed_at(0.0)
-    ex = CosimExecution.from_step_size(int(round(H * 1e9)))
-    b = ex.add_local_slave(CosimLocalSlave(fmu_path=str(built["native2"]), instance_name="bridge"))
-    i = ex.add_local_slave(CosimLocalSlave(fmu_path=str(track_fmu), instance_name="track"))
-    ex.real_initial_value(b, bvr["speed_m_s"], v)
-    ex.real_initial_value(i, ivr["speed_m_s"], v)
-    ex.real_initial_value(i, ivr["start_position_m"], -0.5)
-    ex.real_initial_value(i, ivr["scale"], 2.0)
-    for name in IRR:
-        ex.connect_real_variables(i, ivr[name], b, bvr[name])
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
+    ex, b, obs, bvr = _track_into_bridge(built["native2"], track_fmu, v, bridge_speed=True)
     names = ["position_m", "car1_carbody_lateral_accel_m_s2", "car1_carbody_vertical_accel_m_s2",
              "leading_wheel_Q_left_N", "leading_wheel_P_right_N", "station_quarter_span_lateral_m",
              "station_quarter_span_vertical_accel_m_s2", "max_derailment_coefficient", "max_unloading_ratio"]
