@@ -75,6 +75,14 @@ typedef struct {
     double half_gauge, r0, h1, g1;
     /* (c w) 1 where the wheelset is on the bridge (its mode-shape rows are not zero), from the kinematics */
     long *on_bridge;
+    /* W's factors, W = [T | (0; I)] B (vbi_core.system.CondensedSystem rhs_matrix, rhs_solve), or cp_val NULL
+     * (then W itself): B's nonzero entries row by row, car c's row a at cp_ptr[c cp_stride + a] ..
+     * cp_ptr[c cp_stride + a + 1] of cp_col, cp_val; T (c, f + i, f) */
+    long *cp_ptr, *cp_col;
+    double *cp_val;
+    long cp_stride;
+    double *t_solve;
+    long t_stride;
 } vbi_ctx;
 
 /* Copy the current step into row k of the recorder's block. */
@@ -422,8 +430,44 @@ long vbi_refresh(vbi_ctx *c) {
     return gj_invert(s, nb, c->piv);
 }
 
+/* defined with the lockstep batch's products below */
+static inline void sparse_rows(const long *ptr, long nrows, const long *col, const double *val, const double *restrict X,
+                               long ldx, double *restrict Y, long ldy, const long pw);
+static void mm8d(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs, const double *B,
+                 long ldb, double *C, long ldc, long width);
+static void mm4d(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs, const double *B,
+                 long ldb, double *C, long ldc, long width);
+
+/* outv = W w + w_const for identical cars (one B and T for all) as T (B w) + w_const, as the lockstep batch forms
+ * it with the cars in place of the samples: w transposed to (nin, pw) so that each of B's few entries multiplies a
+ * panel of cars in registers, then the dense T on the free rows — a fifth of the multiply–adds of W itself */
+static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
+    long nc = c->nc, nf = c->nf, rows = nf + c->ni, nin = c->nin, pw = nc > 4 ? 8 : 4;
+    double wt[nin * pw], y[rows * pw], o[rows * pw];
+    for (long car0 = 0; car0 < nc; car0 += pw) {
+        long n = nc - car0 < pw ? nc - car0 : pw;
+        for (long j = 0; j < pw; j++) {
+            const double *w = wv + (car0 + j) * nin;
+            if (j < n) for (long col = 0; col < nin; col++) wt[col * pw + j] = w[col];
+            else for (long col = 0; col < nin; col++) wt[col * pw + j] = 0.0;
+        }
+        if (pw == 8) sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 8, y, 8, 8);
+        else sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 4, y, 4, 4);
+        for (long a = 0; a < rows; a++)
+            for (long j = 0; j < pw; j++)
+                o[a * pw + j] = (j < n ? c->w_const[(car0 + j) * c->wc_stride + a] : 0.0) + (a < nf ? 0.0 : y[a * pw + j]);
+        (pw == 8 ? mm8d : mm4d)(rows, 0, nf, 0, c->t_solve, nf, 1, y, pw, o, pw, pw);
+        for (long j = 0; j < n; j++)
+            for (long a = 0; a < rows; a++) outv[(car0 + j) * rows + a] = o[a * pw + j];
+    }
+}
+
 static void car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
     long rows = c->nf + c->ni, nin = c->nin, nc = c->nc;
+    if (c->cp_val && c->cp_stride == 0 && c->t_stride == 0) {
+        factored_car_matvec(c, wv, outv);
+        return;
+    }
     if (c->w_stride == 0) /* identical cars: their input vectors side by side against the one shared matrix */
         dots(wv, nin, nc, c->w_matrix, nin, rows, nin, outv, rows, 1, 0);
     else
@@ -586,12 +630,13 @@ static void refine(vbi_ctx *c, const long *run, long nrun) {
 }
 
 /* One step after vbi_kinematics (and vbi_refresh when due).  Returns 0, 1 (diverged),
- * 3 (flange climb past the table).  On success the new state is in c->state_new.
+ * 3 (flange climb past the table).  On success the new state is in c->state_new (vbi_step and the time
+ * loops have solve_into write it over the state instead, which saves a copy of the whole state a step).
  * The step's Newmark constants come with the condensed matrices (nm_update, nm_gain);
  * divergence_limit and speed_floor are vbi_core.constants' DIVERGENCE_LIMIT and
  * CREEP_SPEED_FLOOR_M_S. */
-int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, double divergence_limit,
-              double speed_floor) {
+static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contact, double divergence_limit,
+                      double speed_floor, double *dst) {
     long nc = c->nc, nf = c->nf, ni = c->ni, nb = c->nb, nin = c->nin, rows = nf + ni;
     long nvf = nc * nf, ntot = nvf + nb;
     double a0 = c->nm_gain[1]; /* v_{n+1} = a0 (q_{n+1} - q_n) - v_n */
@@ -654,8 +699,9 @@ int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, doubl
     const double *U = c->nm_update, *g = c->nm_gain;
     const double u00 = U[0], u01 = U[1], u02 = U[2], u10 = U[3], u11 = U[4], u12 = U[5];
     const double u20 = U[6], u21 = U[7], u22 = U[8], g0 = g[0], g1 = g[1], g2 = g[2];
-    const double *restrict s0 = c->state, *restrict s1 = c->state + ntot, *restrict s2 = c->state + 2 * ntot;
-    double *restrict d0 = c->state_new, *restrict d1 = d0 + ntot, *restrict d2 = d1 + ntot;
+    /* dst may be the state itself: element j is read before it is written, and nothing reads the old state after */
+    const double *s0 = c->state, *s1 = c->state + ntot, *s2 = c->state + 2 * ntot;
+    double *d0 = dst, *d1 = d0 + ntot, *d2 = d1 + ntot;
     const double *restrict qq = qf;
     for (long j = 0; j < ntot; j++) {
         double x0 = s0[j], x1 = s1[j], x2 = s2[j], y = qq[j];
@@ -666,6 +712,11 @@ int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, doubl
     return 0;
 }
 
+int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, double divergence_limit,
+              double speed_floor) {
+    return solve_into(c, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state_new);
+}
+
 /* A whole step in one call: kinematics, the refresh of S when asked, both solves,
  * and the new state copied into place.  Returns 0, 1 (diverged), 2 (singular S),
  * 3 (flange climb past the table). */
@@ -673,11 +724,8 @@ int vbi_step(vbi_ctx *c, double position, double speed, double accel, int extern
              double speed_ref, int has_contact, double divergence_limit, double speed_floor) {
     vbi_kinematics(c, position, speed, accel, external_track);
     if (refresh && vbi_refresh(c) != 0) return 2;
-    int code = vbi_solve(c, speed, speed_ref, has_contact, divergence_limit, speed_floor);
-    if (code) return code;
-    long ntot = c->nc * c->nf + c->nb;
-    memcpy(c->state, c->state_new, sizeof(double) * 3 * ntot);
-    return 0;
+    /* the new state straight into place: a failed step returns before the update, leaving the state as it was */
+    return solve_into(c, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
 }
 
 /* The rail's forces on the two wheels of wheelset k of car `car` at the current step, as
@@ -843,7 +891,6 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
                        double speed_ref, int has_contact, double divergence_limit, double speed_floor, long every,
                        long phase, long row0, long row_cap, double *scal, long *counts, long *codes) {
     vbi_ctx *c0 = cs[0];
-    long ntot = c0->nc * c0->nf + c0->nb;
     double time = scal[0], position = scal[1], speed = scal[2];
     long since = (long)scal[3]; int s_inv_valid = scal[4] != 0.0;
     long row = row0, k = 0, failed = 0;
@@ -870,9 +917,8 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
         for (long s = 0; s < ns; s++) {
             vbi_ctx *c = cs[s];
             if (codes[s]) continue;
-            int code = vbi_solve(c, v, speed_ref, has_contact, divergence_limit, speed_floor);
+            int code = solve_into(c, v, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
             if (code) { codes[s] = code; failed++; continue; }
-            memcpy(c->state, c->state_new, sizeof(double) * 3 * ntot);
             peaks_update(c, v, has_contact, speed_floor);
             if (capture) {
                 c->rec_time[row] = time + dt; c->rec_position[row] = pos; c->rec_speed[row] = v;
@@ -994,6 +1040,8 @@ typedef struct {
     double *DZ;  /* (c, P, 4 w): the change of each sample's remainder, a row per sample */
     double *A6;  /* (2, c i, N): Φ', Φ'' at the interface rows */
     double *C6;  /* (c i, 2 P) and (c i, P): Φ' [q v], Φ'' q */
+    double *WT;  /* (c, nin, P): WV with the sample innermost, for the factored car products */
+    double *Y;   /* (f + i, P): one car's B WV */
 } batch_work;
 
 typedef void (*mm_fn)(long, const long *, long, const long *, const double *, long, long, const double *, long,
@@ -1020,6 +1068,44 @@ static void car_products(const vbi_ctx *c, const batch_work *bw, long col0, long
     for (long car = 0; car < nc; car++)
         dots(B + car * P * kn, kn, P, c->w_matrix + car * c->w_stride + col0, c->nin, rows, kn, bw->O + car * rows * P,
              1, P, accumulate);
+}
+
+/* Y[a][0..pw) = Σ over B's entries (a, k) of B_ak X[k][0..pw), the rows of one car, a panel of pw samples:
+ * two sums in flight per row (the entries alternate between them), held in registers */
+static inline void sparse_rows(const long *ptr, long nrows, const long *col, const double *val, const double *restrict X,
+                               long ldx, double *restrict Y, long ldy, const long pw) {
+    for (long a = 0; a < nrows; a++) {
+        double s0[8] = {0.0}, s1[8] = {0.0};
+        long e = ptr[a], end = ptr[a + 1];
+        for (; e + 2 <= end; e += 2) {
+            const double *x0 = X + col[e] * ldx, *x1 = X + col[e + 1] * ldx;
+            double v0 = val[e], v1 = val[e + 1];
+            for (long t = 0; t < pw; t++) { s0[t] = MADD(v0, x0[t], s0[t]); s1[t] = MADD(v1, x1[t], s1[t]); }
+        }
+        if (e < end) {
+            const double *x0 = X + col[e] * ldx; double v0 = val[e];
+            for (long t = 0; t < pw; t++) s0[t] = MADD(v0, x0[t], s0[t]);
+        }
+        for (long t = 0; t < pw; t++) Y[a * ldy + t] = s0[t] + s1[t];
+    }
+}
+
+/* O = W · WV + w_const car by car as T (B WV) + w_const (W = [T | (0; I)] B): B's few entries (sparse_rows) then
+ * the dense T on the free rows — about a fifth of the multiply–adds of W itself.  WT: (c, nin, P). */
+static void factored_car_products(const vbi_ctx *c, const batch_work *bw) {
+    long nf = c->nf, rows = nf + c->ni, nin = c->nin, P = bw->P;
+    for (long car = 0; car < c->nc; car++) {
+        const long *ptr = c->cp_ptr + car * c->cp_stride;
+        const double *x = bw->WT + car * nin * P, *k = c->w_const + car * c->wc_stride;
+        double *o = bw->O + car * rows * P;
+        for (long j0 = 0; j0 < P; j0 += bw->pw) {
+            if (bw->pw == 8) sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 8);
+            else sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 4);
+        }
+        for (long a = 0; a < rows; a++)
+            for (long t = 0; t < P; t++) o[a * P + t] = k[a] + (a < nf ? 0.0 : bw->Y[a * P + t]);
+        bmm(bw, rows, 0, nf, 0, c->t_solve + car * c->t_stride, nf, 1, bw->Y, P, o, P, P);
+    }
 }
 
 /* R = the interface rows of O */
@@ -1155,9 +1241,26 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
         vbi_ctx *c = cs[live[j]];
         for (long a = 0; a < nrow * 3; a++) c->phi_state[a] = bw->PS[a * P + j];
     }
-    /* the cars' input vectors (c, P, nin): each sample's as its single run builds it (padding rows zero) */
+    /* the cars' input vectors: each sample's as its single run builds it (padding zero) */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
     for (long car = 0; car < nc; car++) {
+        if (c0->cp_val) { /* (c, nin, P), the sample innermost; Φ [q v a] straight from PS, laid out so already */
+            double *wt = bw->WT + car * nin * P;
+            for (long j = 0; j < L; j++) {
+                const vbi_ctx *c = cs[live[j]];
+                for (long k = 0; k < 3; k++) {
+                    const double *src = c->state + k * ntot + car * nf;
+                    for (long f = 0; f < nf; f++) wt[(k * nf + f) * P + j] = src[f];
+                }
+                const double *tr = c->track + car * ni * 3, *zz = c->z + car * nz;
+                for (long a = 0; a < 3 * ni; a++) wt[(col_track + a) * P + j] = tr[a];
+                for (long a = 0; a < nz; a++) wt[(col_z + a) * P + j] = zz[a];
+            }
+            for (long col = 0; col < nin; col++) for (long j = L; j < P; j++) wt[col * P + j] = 0.0;
+            memcpy(wt + col_phi * P, bw->PS + car * ni * 3 * P, sizeof(double) * ni * 3 * P);
+            continue;
+        }
+        /* (c, P, nin): a row per sample (padding rows zero) */
         for (long j = 0; j < L; j++) {
             const vbi_ctx *c = cs[live[j]];
             double *wv = bw->WV + (car * P + j) * nin;
@@ -1175,10 +1278,13 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
             bw->HB[n * P + t] = h0 * bw->X[(n * 3) * P + t] + h1 * bw->X[(n * 3 + 1) * P + t] + h2 * bw->X[(n * 3 + 2) * P + t];
     }
     /* solve 1 */
-    car_products(c0, bw, 0, nin, bw->WV, 0);
-    for (long car = 0; car < nc; car++) for (long a = 0; a < rows; a++) {
-        double k = c0->w_const[car * c0->wc_stride + a];
-        for (long t = 0; t < P; t++) bw->O[(car * rows + a) * P + t] += k;
+    if (c0->cp_val) factored_car_products(c0, bw);
+    else {
+        car_products(c0, bw, 0, nin, bw->WV, 0);
+        for (long car = 0; car < nc; car++) for (long a = 0; a < rows; a++) {
+            double k = c0->w_const[car * c0->wc_stride + a];
+            for (long t = 0; t < P; t++) bw->O[(car * rows + a) * P + t] += k;
+        }
     }
     batch_r(c0, bw);
     memcpy(bw->SQ, bw->HB, sizeof(double) * nb * P);
@@ -1202,7 +1308,8 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
             vbi_ctx *c = cs[live[j]];
             for (long car = 0; car < nc; car++)
                 for (long a = 0; a < nz; a++)
-                    bw->DZ[(car * P + j) * nz + a] = c->z[car * nz + a] - bw->WV[(car * P + j) * nin + col_z + a];
+                    bw->DZ[(car * P + j) * nz + a] = c->z[car * nz + a]
+                        - (c0->cp_val ? bw->WT[(car * nin + col_z + a) * P + j] : bw->WV[(car * P + j) * nin + col_z + a]);
         }
         car_products(c0, bw, col_z, nz, bw->DZ, 1);
         batch_r(c0, bw);
@@ -1254,7 +1361,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
                  && c->nm_update == c0->nm_update && c->nm_gain == c0->nm_gain && c->phi == c0->phi
                  && c->s_inv == c0->s_inv && c->piv == c0->piv && c->on_bridge == c0->on_bridge
                  && c->w_stride == c0->w_stride && c->wc_stride == c0->wc_stride && c->g_stride == c0->g_stride
-                 && c->d_stride == c0->d_stride;
+                 && c->d_stride == c0->d_stride && c->cp_val == c0->cp_val && c->t_solve == c0->t_solve;
     }
     if (!shared)
         return advance_batch_each(cs, ns, n, dt, speeds, refresh_steps, speed_ref, has_contact, divergence_limit,
@@ -1265,7 +1372,8 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
     bw.pw = ns > 4 ? 8 : 4;
     long pmax = (ns + bw.pw - 1) / bw.pw * bw.pw;
     long doubles = nb * 3 * pmax + nrow * 3 * pmax + nin * nc * pmax + rows * nc * pmax + 3 * nrow * pmax
-                   + 4 * nb * pmax + nvf * pmax + 4 * nw * nc * pmax + 2 * nrow * nb + nrow * 3 * pmax;
+                   + 4 * nb * pmax + nvf * pmax + 4 * nw * nc * pmax + 2 * nrow * nb + nrow * 3 * pmax
+                   + nin * nc * pmax + rows * pmax;
     double *work = malloc(sizeof(double) * (size_t)doubles);
     long *ints = malloc(sizeof(long) * (size_t)(nrow + 2 * ns));
     int *cstep = malloc(sizeof(int) * (size_t)ns);
@@ -1278,7 +1386,8 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
     bw.X = p; p += nb * 3 * pmax; bw.PS = p; p += nrow * 3 * pmax; bw.WV = p; p += nin * nc * pmax;
     bw.O = p; p += rows * nc * pmax; bw.R = p; p += nrow * pmax; bw.T = p; p += nrow * pmax; bw.U = p; p += nrow * pmax;
     bw.HB = p; p += nb * pmax; bw.QB = p; p += nb * pmax; bw.DQ = p; p += nb * pmax; bw.SQ = p; p += nb * pmax; bw.QF = p; p += nvf * pmax;
-    bw.DZ = p; p += 4 * nw * nc * pmax; bw.A6 = p; p += 2 * nrow * nb; bw.C6 = p;
+    bw.DZ = p; p += 4 * nw * nc * pmax; bw.A6 = p; p += 2 * nrow * nb; bw.C6 = p; p += nrow * 3 * pmax;
+    bw.WT = p; p += nin * nc * pmax; bw.Y = p;
     bw.on = ints; long *live = ints + nrow;
     double time = scal[0], position = scal[1], speed = scal[2];
     long since = (long)scal[3]; int s_inv_valid = scal[4] != 0.0;

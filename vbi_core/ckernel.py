@@ -18,10 +18,12 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from .derived import per_object
 from .step_state import FIELDS, RECORDED
 
 _HERE = Path(__file__).resolve().parent
@@ -249,6 +251,8 @@ class _Ctx(ctypes.Structure):
         ("geo_tmax", ctypes.c_double), ("geo_n", ctypes.c_long),
         ("half_gauge", ctypes.c_double), ("r0", ctypes.c_double), ("h1", ctypes.c_double), ("g1", ctypes.c_double),
         ("on_bridge", _LP),
+        ("cp_ptr", _LP), ("cp_col", _LP), ("cp_val", _DP), ("cp_stride", ctypes.c_long),
+        ("t_solve", _DP), ("t_stride", ctypes.c_long),
     ]
 
 
@@ -429,8 +433,41 @@ class KernelBinding:
         self._set("bridge_history", np.ascontiguousarray(sys_.bridge_history))
         self._set("nm_update", np.ascontiguousarray(sys_.newmark_update))
         self._set("nm_gain", np.ascontiguousarray(sys_.newmark_gain))
+        self._bind_factors(sys_)
         self.bound = sys_
 
+    def _bind_factors(self, sys_) -> None:
+        """W's factors for the kernel's car products (W w = T (B w) with B's nonzero entries only), or
+        none (the kernel then multiplies by W).  Built once per condensed system, so that the samples
+        of a lockstep batch point at the same arrays."""
+        c = self.ctx
+        if sys_.rhs_matrix is None:
+            c.cp_val = None
+            return
+        f = per_object("car product factors", sys_, partial(_car_product_factors, long_dtype=self.keep["piv"].dtype))
+        for name in ("cp_ptr", "cp_col", "cp_val", "t_solve"):
+            self._set(name, f[name])
+        c.cp_stride, c.t_stride = int(f["cp_stride"]), int(f["t_stride"])
+
+
+def _car_product_factors(sys_, long_dtype) -> dict:
+    """B's nonzero entries row by row (CSR: row pointers into columns and values), and T; one car's
+    when every car has the same (stride 0)."""
+    b = np.ascontiguousarray(sys_.rhs_matrix, dtype=float)
+    t = np.ascontiguousarray(sys_.rhs_solve, dtype=float)
+    shared = bool(np.all(b == b[:1]) and np.all(t == t[:1]))
+    n_rows = b.shape[1]
+    ptr, col, val = [], [], []
+    for bc in b[:1] if shared else b:
+        rows, cols = np.nonzero(bc)  # row-major: each output row's entries together, in column order
+        ptr.append(sum(len(v) for v in val) + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n_rows))]))
+        col.append(cols)
+        val.append(bc[rows, cols])
+    return {"cp_ptr": np.ascontiguousarray(np.concatenate(ptr), dtype=long_dtype),
+            "cp_col": np.ascontiguousarray(np.concatenate(col + [np.zeros(1, int)]), dtype=long_dtype),
+            "cp_val": np.concatenate(val + [np.zeros(1)]),
+            "t_solve": np.ascontiguousarray(t[:1] if shared else t),
+            "cp_stride": 0 if shared else n_rows + 1, "t_stride": 0 if shared else int(np.prod(t.shape[1:]))}
 
 if __name__ == "__main__":
     path = build()
