@@ -524,12 +524,21 @@ static void phi_t(const vbi_ctx *c, const long *run, long nrun, const double *v,
     }
 }
 
+/* Where the contact reads one sample's numbers: its trial q_f, the last step's q and v of the free
+ * coordinates, u and Φ [q v a], each element i at [i · stride] (1 in a sample's own buffers; a lockstep
+ * batch reads them from its panels, sample innermost, without copying them out) */
+typedef struct {
+    const double *qf, *zq, *zv, *u, *ps;
+    long qf_stride, z_stride, u_stride, ps_stride;
+} contact_view;
+
 /* Evaluate the contact at the trial q_f (in qnew) and u; writes z and ci. Returns 0 or 3 (flange climb).
  * a0: Newmark's velocity gain; speed_floor: the creep law's lowest speed (CREEP_SPEED_FLOOR_M_S). */
-static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double speed_ref, int has_contact,
-                   double speed_floor) {
-    long nc = c->nc, nw = c->nw, nf = c->nf, ni = c->ni, nvf = nc * nf;
-    const double *zq = c->state, *zv = c->state + (nvf + c->nb);
+static int contact_at(vbi_ctx *c, const contact_view *in, double a0, double speed, double speed_ref, int has_contact,
+                      double speed_floor) {
+    long nc = c->nc, nw = c->nw, nf = c->nf, ni = c->ni;
+    const double *zq = in->zq, *zv = in->zv, *qf = in->qf, *uu = in->u, *ps = in->ps;
+    long qs = in->qf_stride, zs = in->z_stride, us = in->u_stride, pss = in->ps_stride;
     int bad = 0; double worst = 0.0; long worst_k = -1;
     double inv = 0.0; int speed_terms = (speed != speed_ref);
     if (speed_terms) inv = 1.0 / (speed > speed_floor ? speed : speed_floor) - 1.0 / speed_ref;
@@ -538,13 +547,13 @@ static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double
         double *zz = c->z + slot * 4, *cc = c->ci + slot * 5;
         if (!has_contact) { zz[0] = zz[1] = zz[2] = zz[3] = 0.0; continue; }
         long iy = car * nf + 2 * k, iyaw = iy + 1;
-        double qy = qf[iy], qyaw = qf[iyaw];
-        double rate_y = a0 * (qy - zq[iy]) - zv[iy];
-        double rate_yaw = a0 * (qyaw - zq[iyaw]) - zv[iyaw];
+        double qy = qf[iy * qs], qyaw = qf[iyaw * qs];
+        double rate_y = a0 * (qy - zq[iy * zs]) - zv[iy * zs];
+        double rate_yaw = a0 * (qyaw - zq[iyaw * zs]) - zv[iyaw * zs];
         long ry = car * ni + 3 * k + 2, rr = car * ni + 3 * k + 1;
-        double u_y = c->u[ry], u_roll = c->u[rr];
+        double u_y = uu[ry * us], u_roll = uu[rr * us];
         double y_track = u_y + c->track[ry * 3];
-        double y_track_rate = a0 * (u_y - c->phi_state[ry * 3]) - c->phi_state[ry * 3 + 1] + c->track[ry * 3 + 1];
+        double y_track_rate = a0 * (u_y - ps[ry * 3 * pss]) - ps[(ry * 3 + 1) * pss] + c->track[ry * 3 + 1];
         double roll_track = u_roll + c->track[rr * 3];
         double y_r = qy - y_track, y_r_rate = rate_y - y_track_rate;
         double m = c->mask[slot];
@@ -570,6 +579,14 @@ static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double
     }
     if (worst > c->y_limit) { bad = 3; c->err_index = worst_k; c->err_value = c->ci[worst_k * 5]; }
     return bad;
+}
+
+/* The contact of a sample's own buffers: q_f in qf, the state, u and phi_state */
+static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double speed_ref, int has_contact,
+                   double speed_floor) {
+    const double *zq = c->state, *zv = c->state + (c->nc * c->nf + c->nb);
+    contact_view in = {qf, zq, zv, c->u, c->phi_state, 1, 1, 1, 1};
+    return contact_at(c, &in, a0, speed, speed_ref, has_contact, speed_floor);
 }
 
 /* T = r − D u for the on-bridge rows of car `car` (runs m0..m1, all of that car) into c->tmp */
@@ -728,60 +745,148 @@ int vbi_step(vbi_ctx *c, double position, double speed, double accel, int extern
     return solve_into(c, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
 }
 
-/* The rail's forces on the two wheels of wheelset k of car `car` at the current step, as
- * record.Recorder._wheels has them: P (vertical, from λ = D u − r) and Q (lateral, from the creep
- * law split between the wheels; NaN without contact, 0 for a wheelset without lateral contact).
- * v: the speed, floored as the creep law floors it. */
-static void wheel_forces(const vbi_ctx *c, long car, long k, double v, int has_contact, double p[2], double q[2]) {
-    long ni = c->ni, slot = car * c->nw + k;
-    const double *d = c->d_ii + car * c->d_stride, *uc = c->u + car * ni, *rc = c->r + car * ni;
-    double lam[3];
+/* sin and cos of x in one branch-free pass that `omp simd` vectorises (a libm call does not): x reduced by
+ * π/2 in three parts (Cody–Waite; each n · part exact for |x| < 2^19 π/2), then fdlibm's minimax polynomials
+ * on |r| ≤ π/4 (FreeBSD k_sin.c, k_cos.c), the quadrant selecting and signing them.  Measured against glibc
+ * within 1 ulp for |x| < 100 and 2 ulp for |x| < 8e5 (a contact angle is under π/2); not for larger x. */
+static inline void sincos_simd(double x, double *s_out, double *c_out) {
+    const double inv_pio2 = 6.36619772367581382433e-01, round_shift = 6755399441055744.0; /* 1.5 · 2^52 */
+    const double pio2_1 = 1.57079632673412561417e+00, pio2_2 = 6.07710050630396597660e-11;
+    const double pio2_3 = 2.02226624879595063154e-21;
+    double n = (x * inv_pio2 + round_shift) - round_shift; /* x · 2/π rounded to the nearest integer */
+    double r = ((x - n * pio2_1) - n * pio2_2) - n * pio2_3;
+    int quadrant = (int)n; /* int, not long: AVX2 converts vectors of doubles to 32-bit integers only */
+    double z = r * r, w = z * z;
+    double ps = 8.33333333332248946124e-03 + z * (-1.98412698298579493134e-04 + z * 2.75573137070700676789e-06)
+                + z * w * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10);
+    double sin_r = r + (z * r) * (-1.66666666666666324348e-01 + z * ps);
+    double pc = z * (4.16666666666666019037e-02 + z * (-1.38888888888741095749e-03 + z * 2.48015872894767294178e-05))
+                + w * w * (-2.75573143513906633035e-07 + z * (2.08757232129817482790e-09 + z * -1.13596475577881948265e-11));
+    double hz = 0.5 * z, one_hz = 1.0 - hz;
+    double cos_r = one_hz + (((1.0 - one_hz) - hz) + z * pc); /* 1 − z/2 + z·pc, its rounding compensated */
+    double s = (quadrant & 1) ? cos_r : sin_r, c = (quadrant & 1) ? sin_r : cos_r;
+    *s_out = (quadrant & 2) ? -s : s;
+    *c_out = ((quadrant + 1) & 2) ? -c : c;
+}
+
+/* The rail's forces on the two wheels of wheelset k of car `car` for P columns at once (a lockstep batch's
+ * samples, or P = 1: one run), as record.Recorder._wheels has them: P (vertical, from λ = D u − r) and Q
+ * (lateral, from the creep law split between the wheels; NaN without contact, 0 for a wheelset without
+ * lateral contact).  u, r: (c i, P), the columns innermost (so that the table look-ups, divisions and
+ * sin/cos vectorise); ci_p: (5, P), the wheelset's contact inputs; into pq (4, P): P left, P right, Q left,
+ * Q right.  v: the speed, floored as the creep law floors it.  The train's numbers are c0's (a batch's
+ * samples share train, bridge and contact table). */
+static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *r, long P, long car, long k, double v,
+                              int has_contact, const double *ci_p, double *restrict pq) {
+    long ni = c0->ni, slot = car * c0->nw + k;
+    int gn = (int)c0->geo_n;
+    const double *d = c0->d_ii + car * c0->d_stride, *U = u + car * ni * P, *R = r + car * ni * P;
+    double lam[3 * P];
     for (long a = 0; a < 3; a++) {
-        const double *da = d + (3 * k + a) * ni; double s = 0.0;
-        for (long b = 0; b < ni; b++) s += da[b] * uc[b];
-        lam[a] = s - rc[3 * k + a];
-    }
-    double vertical = lam[0], lateral = lam[2];
-    double masked = has_contact && c->mask[slot] != 0.0;
-    double rfv = lam[1] - (has_contact ? c->r0 : 0.0) * (masked ? lateral : 0.0);
-    p[0] = 0.5 * (vertical + rfv / c->half_gauge); p[1] = 0.5 * (vertical - rfv / c->half_gauge);
-    q[0] = q[1] = NAN;
-    if (has_contact) {
-        if (!masked) { q[0] = q[1] = 0.0; }
-        else {
-            const double *ci = c->ci + slot * 5;
-            double y = ci[0], yaw = ci[1], y_dot = ci[2], yaw_dot = ci[3], roll_track = ci[4];
-            double t = y * c->geo_inv_dy + c->geo_offset;
-            if (t < 0.0) t = 0.0;
-            if (t > c->geo_tmax) t = c->geo_tmax;
-            long i = (long)t; double fr = t - (double)i;
-            long gn = c->geo_n;
-            double rl = c->geo_diff[i] * fr + c->geo_base[i];
-            double rr = c->geo_diff[gn + i] * fr + c->geo_base[gn + i];
-            double dl = c->geo_diff[2 * gn + i] * fr + c->geo_base[2 * gn + i];
-            double dr = c->geo_diff[3 * gn + i] * fr + c->geo_base[3 * gn + i];
-            double f11 = c->f11[slot], f12 = c->f12[slot], w = c->static_load[slot], w_half = 0.5 * w;
-            double yaw_rate_v = yaw_dot / v, xi_y = y_dot / v - yaw;
-            /* sin and cos of each contact angle from one sincos (the compiler pairs them), tan as their ratio */
-            double sl = sin(dl), cl = cos(dl), sr = sin(dr), cr = cos(dr);
-            double xl = yaw_rate_v - sl / rl, xr = yaw_rate_v + sr / rr;
-            double grav = w_half * roll_track;
-            double ql = (-f11 * xi_y - f12 * xl) - w_half * (sl / cl) - grav;
-            double qr = (-f11 * xi_y - f12 * xr) + w_half * (sr / cr) - grav;
-            /* totals from the remainder table, as the solver has them */
-            double tt = (y - c->rem_y0) * c->rem_inv_dy;
-            if (tt < 0.0) tt = 0.0;
-            if (tt > (double)(c->rem_n - 1)) tt = (double)(c->rem_n - 1);
-            long j = (long)tt; double fj = tt - (double)j;
-            double A = c->rem_base[j * 4] + fj * c->rem_diff[j * 4];
-            double B = c->rem_base[j * 4 + 1] + fj * c->rem_diff[j * 4 + 1];
-            double h = A + c->h1 * y, g = B + c->g1 * y;
-            double total = -2.0 * f11 * xi_y - f12 * (2.0 * yaw_rate_v - h) - w * g - w * roll_track;
-            double shift = 0.5 * (total - ql - qr);
-            double corr = 0.5 * (lateral - total);
-            q[0] = (ql + shift) + corr;
-            q[1] = (qr + shift) + corr;
+        const double *da = d + (3 * k + a) * ni;
+        double *la = lam + a * P;
+        for (long t = 0; t < P; t++) la[t] = 0.0;
+        for (long b = 0; b < ni; b++) {
+            double e = da[b]; const double *ub = U + b * P;
+            _Pragma("omp simd")
+            for (long t = 0; t < P; t++) la[t] += e * ub[t];
         }
+        const double *ra = R + (3 * k + a) * P;
+        for (long t = 0; t < P; t++) la[t] -= ra[t];
+    }
+    double *pl = pq, *pr = pq + P, *ql = pq + 2 * P, *qr = pq + 3 * P;
+    double masked = has_contact && c0->mask[slot] != 0.0;
+    double r0 = has_contact ? c0->r0 : 0.0, half_gauge = c0->half_gauge;
+    _Pragma("omp simd")
+    for (long t = 0; t < P; t++) {
+        double vertical = lam[t], lateral = lam[2 * P + t];
+        double rfv = lam[P + t] - r0 * (masked ? lateral : 0.0);
+        pl[t] = 0.5 * (vertical + rfv / half_gauge); pr[t] = 0.5 * (vertical - rfv / half_gauge);
+        ql[t] = qr[t] = has_contact ? 0.0 : NAN;
+    }
+    if (!masked) return;
+    const double *geo_b = c0->geo_base, *geo_d = c0->geo_diff, *rem_b = c0->rem_base, *rem_d = c0->rem_diff;
+    double geo_inv_dy = c0->geo_inv_dy, geo_offset = c0->geo_offset, geo_tmax = c0->geo_tmax;
+    double rem_y0 = c0->rem_y0, rem_inv_dy = c0->rem_inv_dy, rem_tmax = (double)(c0->rem_n - 1), h1 = c0->h1, g1 = c0->g1;
+    double f11 = c0->f11[slot], f12 = c0->f12[slot], w = c0->static_load[slot], w_half = 0.5 * w;
+    _Pragma("omp simd")
+    for (long t = 0; t < P; t++) {
+        double y = ci_p[t], yaw = ci_p[P + t], y_dot = ci_p[2 * P + t], yaw_dot = ci_p[3 * P + t];
+        double roll_track = ci_p[4 * P + t], lateral = lam[2 * P + t];
+        double tg = y * geo_inv_dy + geo_offset;
+        tg = tg < 0.0 ? 0.0 : tg;
+        tg = tg > geo_tmax ? geo_tmax : tg;
+        int i = (int)tg; double fr = tg - (double)i; /* int indices: as in sincos_simd */
+        double rl = geo_d[i] * fr + geo_b[i];
+        double rr = geo_d[gn + i] * fr + geo_b[gn + i];
+        double dl = geo_d[2 * gn + i] * fr + geo_b[2 * gn + i];
+        double dr = geo_d[3 * gn + i] * fr + geo_b[3 * gn + i];
+        double yaw_rate_v = yaw_dot / v, xi_y = y_dot / v - yaw;
+        double sl, cl, sr, cr;
+        sincos_simd(dl, &sl, &cl); sincos_simd(dr, &sr, &cr);
+        double xl = yaw_rate_v - sl / rl, xr = yaw_rate_v + sr / rr;
+        double grav = w_half * roll_track;
+        double q_l = (-f11 * xi_y - f12 * xl) - w_half * (sl / cl) - grav;
+        double q_r = (-f11 * xi_y - f12 * xr) + w_half * (sr / cr) - grav;
+        double tt = (y - rem_y0) * rem_inv_dy;
+        tt = tt < 0.0 ? 0.0 : tt;
+        tt = tt > rem_tmax ? rem_tmax : tt;
+        int j = (int)tt; double fj = tt - (double)j;
+        double A = rem_b[j * 4] + fj * rem_d[j * 4];
+        double B = rem_b[j * 4 + 1] + fj * rem_d[j * 4 + 1];
+        double h = A + h1 * y, g = B + g1 * y;
+        double total = -2.0 * f11 * xi_y - f12 * (2.0 * yaw_rate_v - h) - w * g - w * roll_track;
+        double shift = 0.5 * (total - q_l - q_r);
+        double corr = 0.5 * (lateral - total);
+        ql[t] = (q_l + shift) + corr;
+        qr[t] = (q_r + shift) + corr;
+    }
+}
+
+/* wheel_forces_cols for one run's own u, r and ci: the wheels' P (p) and Q (q), left then right */
+static void wheel_forces(const vbi_ctx *c, long car, long k, double v, int has_contact, double p[2], double q[2]) {
+    double pq[4];
+    wheel_forces_cols(c, c->u, c->r, 1, car, k, v, has_contact, c->ci + (car * c->nw + k) * 5, pq);
+    p[0] = pq[0]; p[1] = pq[1]; q[0] = pq[2]; q[1] = pq[3];
+}
+
+/* The peaks (c->peaks, in vbi_core.step_state PEAKS' order) of station s: vertical displacement v and
+ * acceleration av, lateral displacement l and acceleration al */
+static void fold_station(vbi_ctx *c, long s, double v, double av, double l, double al) {
+    long ns = c->n_stations;
+    double *st_min = c->peaks, *st_max = st_min + ns, *st_lat = st_max + ns, *st_av = st_lat + ns, *st_al = st_av + ns;
+    if (v < st_min[s]) st_min[s] = v;
+    if (v > st_max[s]) st_max[s] = v;
+    if (fabs(l) > st_lat[s]) st_lat[s] = fabs(l);
+    if (fabs(av) > st_av[s]) st_av[s] = fabs(av);
+    if (fabs(al) > st_al[s]) st_al[s] = fabs(al);
+}
+
+/* ... of car `car`'s body accelerations (vertical, lateral; either ignored where the car has no such slot) */
+static void fold_carbody(vbi_ctx *c, long car, double acc_z, double acc_y) {
+    long ns = c->n_stations, nc = c->nc;
+    double *cb_v = c->peaks + 5 * ns, *cb_l = cb_v + nc;
+    long sy = c->carbody_slot[2 * car], sz = c->carbody_slot[2 * car + 1];
+    if (sz >= 0 && fabs(acc_z) > cb_v[car]) cb_v[car] = fabs(acc_z);
+    if (sy >= 0 && fabs(acc_y) > cb_l[car]) cb_l[car] = fabs(acc_y);
+}
+
+/* ... of the wheel forces p, q (left, right) of wheelset `slot` of car `car` */
+static void fold_wheelset(vbi_ctx *c, long car, long slot, const double p[2], const double q[2], int has_contact) {
+    long ns = c->n_stations, nc = c->nc;
+    double *q_max = c->peaks + 5 * ns + 2 * nc, *h_max = q_max + nc, *qp_max = h_max + nc, *un_max = qp_max + nc;
+    if (has_contact) {
+        double aq = fmax(fabs(q[0]), fabs(q[1]));
+        if (aq > q_max[car]) q_max[car] = aq;
+        double hs = fabs(q[0] + q[1]);
+        if (hs > h_max[car]) h_max[car] = hs;
+    }
+    for (long side = 0; side < 2; side++) {
+        double qp = p[side] > 0.0 ? fabs(q[side]) / p[side] : (isnan(p[side]) ? NAN : INFINITY);
+        if (qp > qp_max[car]) qp_max[car] = qp;
+        double p0 = c->wheel_p0[slot * 2 + side];
+        double un = (p0 - p[side]) / p0;
+        if (un > un_max[car]) un_max[car] = un;
     }
 }
 
@@ -793,45 +898,22 @@ static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed
     long nb = c->nb, nc = c->nc, nw = c->nw, nf = c->nf, ns = c->n_stations;
     long ntot = nc * nf + nb;
     const double *qb = c->state + nc * nf, *ab = c->state + 2 * ntot + nc * nf;
-    double *st_min = c->peaks, *st_max = st_min + ns, *st_lat = st_max + ns, *st_av = st_lat + ns, *st_al = st_av + ns;
-    double *cb_v = st_al + ns, *cb_l = cb_v + nc, *q_max = cb_l + nc, *h_max = q_max + nc, *qp_max = h_max + nc;
-    double *un_max = qp_max + nc;
     /* the stations' displacements and accelerations: rows (q, a) against the stations' mode shapes */
     double sv[2 * ns + 1], sl[2 * ns + 1];
     dots(qb, ab - qb, 2, c->station_vertical, nb, ns, nb, sv, ns, 1, 0);
     dots(qb, ab - qb, 2, c->station_lateral, nb, ns, nb, sl, ns, 1, 0);
-    for (long s = 0; s < ns; s++) {
-        double v = sv[s], av = sv[ns + s], l = sl[s], al = sl[ns + s];
-        if (v < st_min[s]) st_min[s] = v;
-        if (v > st_max[s]) st_max[s] = v;
-        if (fabs(l) > st_lat[s]) st_lat[s] = fabs(l);
-        if (fabs(av) > st_av[s]) st_av[s] = fabs(av);
-        if (fabs(al) > st_al[s]) st_al[s] = fabs(al);
-    }
+    for (long s = 0; s < ns; s++) fold_station(c, s, sv[s], sv[ns + s], sl[s], sl[ns + s]);
     double v = speed > speed_floor ? speed : speed_floor;
     for (long car = 0; car < nc; car++) {
         const double *acc = c->state + 2 * ntot + car * nf;
         long sy = c->carbody_slot[2 * car], sz = c->carbody_slot[2 * car + 1];
-        if (sz >= 0 && fabs(acc[sz]) > cb_v[car]) cb_v[car] = fabs(acc[sz]);
-        if (sy >= 0 && fabs(acc[sy]) > cb_l[car]) cb_l[car] = fabs(acc[sy]);
+        fold_carbody(c, car, sz >= 0 ? acc[sz] : 0.0, sy >= 0 ? acc[sy] : 0.0);
         for (long k = 0; k < nw; k++) {
             long slot = car * nw + k;
             if (c->ws_valid[slot] == 0.0) continue;
             double p[2], q[2];
             wheel_forces(c, car, k, v, has_contact, p, q);
-            if (has_contact) {
-                double aq = fmax(fabs(q[0]), fabs(q[1]));
-                if (aq > q_max[car]) q_max[car] = aq;
-                double hs = fabs(q[0] + q[1]);
-                if (hs > h_max[car]) h_max[car] = hs;
-            }
-            for (long side = 0; side < 2; side++) {
-                double qp = p[side] > 0.0 ? fabs(q[side]) / p[side] : (isnan(p[side]) ? NAN : INFINITY);
-                if (qp > qp_max[car]) qp_max[car] = qp;
-                double p0 = c->wheel_p0[slot * 2 + side];
-                double un = (p0 - p[side]) / p0;
-                if (un > un_max[car]) un_max[car] = un;
-            }
+            fold_wheelset(c, car, slot, p, q, has_contact);
         }
     }
 }
@@ -1040,8 +1122,10 @@ typedef struct {
     double *DZ;  /* (c, P, 4 w): the change of each sample's remainder, a row per sample */
     double *A6;  /* (2, c i, N): Φ', Φ'' at the interface rows */
     double *C6;  /* (c i, 2 P) and (c i, P): Φ' [q v], Φ'' q */
-    double *WT;  /* (c, nin, P): WV with the sample innermost, for the factored car products */
-    double *Y;   /* (f + i, P): one car's B WV */
+    double *SP;  /* (c f + N, 3, P): the samples' states (q, v, a) from step to step; X is its bridge rows */
+    long ntot;   /* its rows, c f + N */
+    double *WT;  /* (c, nin, P): the cars' input vectors with the sample innermost, for the factored car products */
+    double *Y;   /* (f + i, P): one car's B WT */
 } batch_work;
 
 typedef void (*mm_fn)(long, const long *, long, const long *, const double *, long, long, const double *, long,
@@ -1179,9 +1263,146 @@ static void mode_shapes(vbi_ctx *c, double position, double speed) {
     }
 }
 
+/* The live samples' states into the panel SP (their columns 0..L, the padding columns zero): the batch
+ * keeps its states there from step to step, sample innermost, so that the Newmark update and the reads of
+ * the bridge state are whole-panel operations; each sample's own state is written back (panel_store)
+ * only where something else reads it (a capture, the end of the call, a change of the live set). */
+static void panel_load(vbi_ctx **cs, const long *live, long L, batch_work *bw) {
+    long P = bw->P, ntot = bw->ntot;
+    memset(bw->SP, 0, sizeof(double) * ntot * 3 * P);
+    for (long j = 0; j < L; j++) {
+        const double *st = cs[live[j]]->state;
+        for (long i = 0; i < ntot; i++)
+            for (long k = 0; k < 3; k++) bw->SP[(i * 3 + k) * P + j] = st[k * ntot + i];
+    }
+}
+
+/* Column j of the panels into sample c's own buffers: its state, u and r, as vbi_solve leaves them */
+static void panel_store(vbi_ctx *c, const batch_work *bw, long j) {
+    long P = bw->P, ntot = bw->ntot, nrow = c->nc * c->ni;
+    for (long i = 0; i < ntot; i++)
+        for (long k = 0; k < 3; k++) c->state[k * ntot + i] = bw->SP[(i * 3 + k) * P + j];
+    for (long a = 0; a < nrow; a++) { c->u[a] = bw->U[a * P + j]; c->r[a] = bw->R[a * P + j]; }
+}
+
+/* codes_step[j] = 1 where sample j diverged: as vbi_solve, the largest |q_f| (any NaN counts) and a
+ * finite bridge, every sample at once */
+static void batch_diverged(const batch_work *bw, long L, long nvf, long nb, double divergence_limit, int *codes_step) {
+    long P = bw->P;
+    double big[P], sumb[P]; int nan[P];
+    for (long t = 0; t < P; t++) { big[t] = 0.0; sumb[t] = 0.0; nan[t] = 0; }
+    for (long a = 0; a < nvf; a++) {
+        const double *q = bw->QF + a * P;
+        _Pragma("omp simd")
+        for (long t = 0; t < P; t++) { double v = fabs(q[t]); nan[t] |= v != v; big[t] = v > big[t] ? v : big[t]; }
+    }
+    for (long n = 0; n < nb; n++) {
+        const double *q = bw->QB + n * P;
+        _Pragma("omp simd")
+        for (long t = 0; t < P; t++) sumb[t] += q[t];
+    }
+    for (long j = 0; j < L; j++)
+        if (!codes_step[j] && (nan[j] || !(big[j] < divergence_limit) || !isfinite(sumb[j]))) codes_step[j] = 1;
+}
+
+/* The Newmark update of the panel's rows first..end from the new displacements Q (rows of P, from `first`) */
+static void panel_newmark(const vbi_ctx *c, batch_work *bw, long first, long end, const double *Q) {
+    long P = bw->P;
+    const double *U = c->nm_update, *g = c->nm_gain;
+    const double u00 = U[0], u01 = U[1], u02 = U[2], u10 = U[3], u11 = U[4], u12 = U[5];
+    const double u20 = U[6], u21 = U[7], u22 = U[8], g0 = g[0], g1 = g[1], g2 = g[2];
+    for (long i = first; i < end; i++) {
+        double *restrict s = bw->SP + i * 3 * P;
+        const double *restrict q = Q + (i - first) * P;
+        _Pragma("omp simd")
+        for (long t = 0; t < P; t++) {
+            double x0 = s[t], x1 = s[P + t], x2 = s[2 * P + t], y = q[t];
+            s[t] = u00 * x0 + u01 * x1 + u02 * x2 + g0 * y;
+            s[P + t] = u10 * x0 + u11 * x1 + u12 * x2 + g1 * y;
+            s[2 * P + t] = u20 * x0 + u21 * x1 + u22 * x2 + g2 * y;
+        }
+    }
+}
+
+
+
+/* Whether sample c's peak inputs are those of c0 (the batch's peaks read c0's: the same bridge, train and
+ * contact table make the same ones; checked, since only the Python side's binding guarantees it) */
+static int same_peak_inputs(const vbi_ctx *c0, const vbi_ctx *c) {
+    long ns = c0->n_stations, nb = c0->nb, ncw = c0->nc * c0->nw;
+    if (c->n_stations != ns || c->half_gauge != c0->half_gauge || c->r0 != c0->r0 || c->h1 != c0->h1 || c->g1 != c0->g1
+        || c->geo_n != c0->geo_n || c->geo_inv_dy != c0->geo_inv_dy || c->geo_offset != c0->geo_offset
+        || c->geo_tmax != c0->geo_tmax || c->rem_n != c0->rem_n || c->rem_y0 != c0->rem_y0
+        || c->rem_inv_dy != c0->rem_inv_dy)
+        return 0;
+    size_t dw = sizeof(double) * (size_t)ncw;
+    if (memcmp(c->station_vertical, c0->station_vertical, sizeof(double) * (size_t)(ns * nb))
+        || memcmp(c->station_lateral, c0->station_lateral, sizeof(double) * (size_t)(ns * nb))
+        || memcmp(c->carbody_slot, c0->carbody_slot, sizeof(long) * (size_t)(2 * c0->nc))
+        || memcmp(c->wheel_p0, c0->wheel_p0, 2 * dw) || memcmp(c->ws_valid, c0->ws_valid, dw)
+        || memcmp(c->mask, c0->mask, dw) || memcmp(c->f11, c0->f11, dw) || memcmp(c->f12, c0->f12, dw)
+        || memcmp(c->static_load, c0->static_load, dw))
+        return 0;
+    if (c->geo_base != c0->geo_base && c0->geo_n > 0
+        && (memcmp(c->geo_base, c0->geo_base, sizeof(double) * (size_t)(5 * c0->geo_n))
+            || memcmp(c->geo_diff, c0->geo_diff, sizeof(double) * (size_t)(5 * c0->geo_n))))
+        return 0;
+    if (c->rem_base != c0->rem_base && c0->rem_n > 0
+        && (memcmp(c->rem_base, c0->rem_base, sizeof(double) * (size_t)(4 * c0->rem_n))
+            || memcmp(c->rem_diff, c0->rem_diff, sizeof(double) * (size_t)(4 * c0->rem_n))))
+        return 0;
+    return 1;
+}
+
+/* peaks_update for the samples that have just stepped (codes_step 0), from the panels: the stations' and car
+ * bodies' responses from the new state SP, the wheel forces from U, R and each sample's ci; every column at
+ * once, then each sample's extremes */
+static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work *bw, const int *codes_step,
+                        double speed, int has_contact, double speed_floor) {
+    const vbi_ctx *c0 = cs[live[0]];
+    long nb = c0->nb, nc = c0->nc, nw = c0->nw, nf = c0->nf, ns = c0->n_stations, P = bw->P, nvf = nc * nf;
+    const double *X = bw->SP + nvf * 3 * P;
+    double resp[4 * P];
+    for (long s = 0; s < ns; s++) {
+        const double *sv = c0->station_vertical + s * nb, *sl = c0->station_lateral + s * nb;
+        double *v = resp, *av = v + P, *l = av + P, *al = l + P;
+        for (long t = 0; t < 4 * P; t++) resp[t] = 0.0;
+        for (long n = 0; n < nb; n++) {
+            const double *q = X + n * 3 * P, *a = q + 2 * P;
+            double ev = sv[n], el = sl[n];
+            _Pragma("omp simd")
+            for (long t = 0; t < P; t++) { v[t] += ev * q[t]; av[t] += ev * a[t]; l[t] += el * q[t]; al[t] += el * a[t]; }
+        }
+        for (long j = 0; j < L; j++) if (!codes_step[j]) fold_station(cs[live[j]], s, v[j], av[j], l[j], al[j]);
+    }
+    double v = speed > speed_floor ? speed : speed_floor;
+    double ci_p[5 * P], pq[4 * P];
+    for (long t = 0; t < 5 * P; t++) ci_p[t] = 0.0;
+    for (long car = 0; car < nc; car++) {
+        long sy = c0->carbody_slot[2 * car], sz = c0->carbody_slot[2 * car + 1];
+        const double *ay = bw->SP + ((car * nf + (sy >= 0 ? sy : 0)) * 3 + 2) * P;
+        const double *az = bw->SP + ((car * nf + (sz >= 0 ? sz : 0)) * 3 + 2) * P;
+        for (long j = 0; j < L; j++) if (!codes_step[j]) fold_carbody(cs[live[j]], car, az[j], ay[j]);
+        for (long k = 0; k < nw; k++) {
+            long slot = car * nw + k;
+            if (c0->ws_valid[slot] == 0.0) continue;
+            if (has_contact)
+                for (long j = 0; j < L; j++)
+                    for (long m = 0; m < 5; m++) ci_p[m * P + j] = cs[live[j]]->ci[slot * 5 + m];
+            wheel_forces_cols(c0, bw->U, bw->R, bw->P, car, k, v, has_contact, ci_p, pq);
+            for (long j = 0; j < L; j++) {
+                if (codes_step[j]) continue;
+                double p[2] = {pq[j], pq[P + j]}, q[2] = {pq[2 * P + j], pq[3 * P + j]};
+                fold_wheelset(cs[live[j]], car, slot, p, q, has_contact);
+            }
+        }
+    }
+}
+
 /* One step of the live samples cs[live[0..L)] after the shared kinematics and refresh;
  * codes_step[j] gets each one's code (0, 1 diverged, 3 flange climb); on success its new
- * state is in its state (and u, r, ci as vbi_solve leaves them). */
+ * state is column j of bw->SP (and its u, r of U and R; ci and z, as vbi_solve leaves them, in its own
+ * buffers); a failed sample's state and u, r are in its own buffers. */
 static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, double position, double speed,
                         double accel, double speed_ref, int has_contact, double divergence_limit, double speed_floor,
                         int *codes_step) {
@@ -1189,13 +1410,8 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     long nc = c0->nc, nf = c0->nf, ni = c0->ni, nb = c0->nb, nin = c0->nin, nw = c0->nw, rows = nf + ni;
     long nvf = nc * nf, ntot = nvf + nb, nrow = nc * ni, P = bw->P, nz = nw * 4;
     double a0 = c0->nm_gain[1];
-    /* the last step's bridge state, sample innermost */
-    memset(bw->X, 0, sizeof(double) * nb * 3 * P);
-    for (long j = 0; j < L; j++) {
-        const double *zb = cs[live[j]]->state + nvf;
-        for (long n = 0; n < nb; n++)
-            for (long k = 0; k < 3; k++) bw->X[(n * 3 + k) * P + j] = zb[k * ntot + n];
-    }
+    /* the last step's bridge state, sample innermost: the panel's bridge rows */
+    bw->X = bw->SP + nvf * 3 * P;
     /* on-bridge interface rows */
     bw->non = 0;
     for (long a = 0; a < nrow; a++) if (c0->on_bridge[a / 3]) bw->on[bw->non++] = a;
@@ -1237,35 +1453,32 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     memset(bw->PS, 0, sizeof(double) * nrow * 3 * P);
     /* a row of PS is an interface row's (q, v, a) × P: (on rows, N) · (N, 3 P) */
     bmm(bw, bw->non, bw->on, nb, 0, c0->phi, nb, 1, bw->X, 3 * P, bw->PS, 3 * P, 3 * P);
-    for (long j = 0; j < L; j++) {
-        vbi_ctx *c = cs[live[j]];
-        for (long a = 0; a < nrow * 3; a++) c->phi_state[a] = bw->PS[a * P + j];
-    }
-    /* the cars' input vectors: each sample's as its single run builds it (padding zero) */
+    /* the cars' input vectors: each sample's as its single run builds it (padding zero), its state and Φ [q v a]
+     * from the panels */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
     for (long car = 0; car < nc; car++) {
-        if (c0->cp_val) { /* (c, nin, P), the sample innermost; Φ [q v a] straight from PS, laid out so already */
+        if (c0->cp_val) { /* (c, nin, P), the sample innermost: the state and Φ [q v a] rows straight from the panels */
             double *wt = bw->WT + car * nin * P;
+            for (long f = 0; f < nf; f++)
+                for (long k = 0; k < 3; k++)
+                    memcpy(wt + (k * nf + f) * P, bw->SP + ((car * nf + f) * 3 + k) * P, sizeof(double) * P);
+            memcpy(wt + col_phi * P, bw->PS + car * ni * 3 * P, sizeof(double) * ni * 3 * P);
             for (long j = 0; j < L; j++) {
-                const vbi_ctx *c = cs[live[j]];
-                for (long k = 0; k < 3; k++) {
-                    const double *src = c->state + k * ntot + car * nf;
-                    for (long f = 0; f < nf; f++) wt[(k * nf + f) * P + j] = src[f];
-                }
-                const double *tr = c->track + car * ni * 3, *zz = c->z + car * nz;
+                const double *tr = cs[live[j]]->track + car * ni * 3, *zz = cs[live[j]]->z + car * nz;
                 for (long a = 0; a < 3 * ni; a++) wt[(col_track + a) * P + j] = tr[a];
                 for (long a = 0; a < nz; a++) wt[(col_z + a) * P + j] = zz[a];
             }
-            for (long col = 0; col < nin; col++) for (long j = L; j < P; j++) wt[col * P + j] = 0.0;
-            memcpy(wt + col_phi * P, bw->PS + car * ni * 3 * P, sizeof(double) * ni * 3 * P);
+            for (long col = col_track; col < nin; col++) for (long j = L; j < P; j++) wt[col * P + j] = 0.0;
             continue;
         }
         /* (c, P, nin): a row per sample (padding rows zero) */
         for (long j = 0; j < L; j++) {
             const vbi_ctx *c = cs[live[j]];
             double *wv = bw->WV + (car * P + j) * nin;
-            for (long k = 0; k < 3; k++) memcpy(wv + k * nf, c->state + k * ntot + car * nf, sizeof(double) * nf);
-            memcpy(wv + col_phi, c->phi_state + car * ni * 3, sizeof(double) * ni * 3);
+            const double *sp = bw->SP + car * nf * 3 * P + j, *ps = bw->PS + car * ni * 3 * P + j;
+            for (long f = 0; f < nf; f++)
+                for (long k = 0; k < 3; k++) wv[k * nf + f] = sp[(f * 3 + k) * P];
+            for (long a = 0; a < ni * 3; a++) wv[col_phi + a] = ps[a * P];
             memcpy(wv + col_track, c->track + car * ni * 3, sizeof(double) * ni * 3);
             memcpy(wv + col_z, c->z + car * nz, sizeof(double) * nz);
         }
@@ -1297,10 +1510,8 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     for (long j = 0; j < L; j++) codes_step[j] = 0;
     if (has_contact) {
         for (long j = 0; j < L; j++) {
-            vbi_ctx *c = cs[live[j]];
-            for (long a = 0; a < nrow; a++) c->u[a] = bw->U[a * P + j];
-            for (long a = 0; a < nvf; a++) c->qnew[a] = bw->QF[a * P + j];
-            codes_step[j] = contact(c, c->qnew, a0, speed, speed_ref, 1, speed_floor);
+            contact_view in = {bw->QF + j, bw->SP + j, bw->SP + P + j, bw->U + j, bw->PS + j, P, 3 * P, P, P};
+            codes_step[j] = contact_at(cs[live[j]], &in, a0, speed, speed_ref, 1, speed_floor);
         }
         memset(bw->DZ, 0, sizeof(double) * nz * nc * P);
         for (long j = 0; j < L; j++) {
@@ -1316,27 +1527,13 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     }
     batch_refine(c0, bw);
     batch_recover(c0, bw);
-    /* per sample: divergence, Newmark update, the buffers vbi_solve leaves */
-    const double *Um = c0->nm_update, *g = c0->nm_gain;
-    for (long j = 0; j < L; j++) {
-        if (codes_step[j]) continue;
-        vbi_ctx *c = cs[live[j]];
-        double *qf = c->qnew;
-        for (long a = 0; a < nvf; a++) qf[a] = bw->QF[a * P + j];
-        for (long n = 0; n < nb; n++) qf[nvf + n] = bw->QB[n * P + j];
-        for (long a = 0; a < nrow; a++) { c->u[a] = bw->U[a * P + j]; c->r[a] = bw->R[a * P + j]; }
-        double big = 0.0, sumb = 0.0;
-        for (long a = 0; a < nvf; a++) { double v = fabs(qf[a]); if (!(v <= big)) big = v; }
-        for (long n = 0; n < nb; n++) sumb += qf[nvf + n];
-        if (!(big < divergence_limit) || !isfinite(sumb)) { codes_step[j] = 1; continue; }
-        for (long k = 0; k < 3; k++) {
-            double *dst = c->state_new + k * ntot;
-            const double u0 = Um[k * 3], u1 = Um[k * 3 + 1], u2 = Um[k * 3 + 2], gk = g[k];
-            const double *s0 = c->state, *s1 = c->state + ntot, *s2 = c->state + 2 * ntot;
-            for (long i = 0; i < ntot; i++) dst[i] = u0 * s0[i] + u1 * s1[i] + u2 * s2[i] + gk * qf[i];
-        }
-        memcpy(c->state, c->state_new, sizeof(double) * 3 * ntot);
-    }
+    /* divergence; a sample that failed keeps its state before the step */
+    batch_diverged(bw, L, nvf, nb, divergence_limit, codes_step);
+    for (long j = 0; j < L; j++) if (codes_step[j]) panel_store(cs[live[j]], bw, j);
+    panel_newmark(c0, bw, 0, nvf, bw->QF);
+    panel_newmark(c0, bw, nvf, ntot, bw->QB);
+    if (L < P) /* the padding columns stay zero, as the first step's */
+        for (long i = 0; i < 3 * ntot; i++) memset(bw->SP + i * P + L, 0, sizeof(double) * (P - L));
 }
 
 /* The time loop of a lockstep batch: ns crossings that share train, bridge and speed
@@ -1367,11 +1564,12 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
         return advance_batch_each(cs, ns, n, dt, speeds, refresh_steps, speed_ref, has_contact, divergence_limit,
                                   speed_floor, every, phase, row0, row_cap, scal, counts, codes);
     long nc = c0->nc, nf = c0->nf, ni = c0->ni, nb = c0->nb, nin = c0->nin, nw = c0->nw, rows = nf + ni;
-    long nrow = nc * ni, nvf = nc * nf;
+    long nrow = nc * ni, nvf = nc * nf, ntot = nvf + nb;
     batch_work bw;
     bw.pw = ns > 4 ? 8 : 4;
+    bw.ntot = ntot;
     long pmax = (ns + bw.pw - 1) / bw.pw * bw.pw;
-    long doubles = nb * 3 * pmax + nrow * 3 * pmax + nin * nc * pmax + rows * nc * pmax + 3 * nrow * pmax
+    long doubles = ntot * 3 * pmax + nrow * 3 * pmax + nin * nc * pmax + rows * nc * pmax + 3 * nrow * pmax
                    + 4 * nb * pmax + nvf * pmax + 4 * nw * nc * pmax + 2 * nrow * nb + nrow * 3 * pmax
                    + nin * nc * pmax + rows * pmax;
     double *work = malloc(sizeof(double) * (size_t)doubles);
@@ -1383,22 +1581,32 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
                                   speed_floor, every, phase, row0, row_cap, scal, counts, codes);
     }
     double *p = work;
-    bw.X = p; p += nb * 3 * pmax; bw.PS = p; p += nrow * 3 * pmax; bw.WV = p; p += nin * nc * pmax;
+    bw.SP = p; p += ntot * 3 * pmax; bw.PS = p; p += nrow * 3 * pmax; bw.WV = p; p += nin * nc * pmax;
     bw.O = p; p += rows * nc * pmax; bw.R = p; p += nrow * pmax; bw.T = p; p += nrow * pmax; bw.U = p; p += nrow * pmax;
     bw.HB = p; p += nb * pmax; bw.QB = p; p += nb * pmax; bw.DQ = p; p += nb * pmax; bw.SQ = p; p += nb * pmax; bw.QF = p; p += nvf * pmax;
     bw.DZ = p; p += 4 * nw * nc * pmax; bw.A6 = p; p += 2 * nrow * nb; bw.C6 = p; p += nrow * 3 * pmax;
     bw.WT = p; p += nin * nc * pmax; bw.Y = p;
     bw.on = ints; long *live = ints + nrow;
+    int peaks_shared = 1;
+    for (long s = 1; s < ns && peaks_shared; s++) peaks_shared = same_peak_inputs(c0, cs[s]);
     double time = scal[0], position = scal[1], speed = scal[2];
     long since = (long)scal[3]; int s_inv_valid = scal[4] != 0.0;
-    long row = row0, k = 0, failed = 0;
+    long row = row0, k = 0, failed = 0, L = 0;
+    int loaded = 0, stepped = 0; /* whether the panels hold the states of live[0..L), and a step of them */
     for (; k < n; k++) {
         double v = speeds[k];
         double accel = (v - speed) / dt;
         double pos = position + 0.5 * dt * (speed + v);
         int refresh = !s_inv_valid || since >= refresh_steps;
-        long L = 0;
-        for (long s = 0; s < ns; s++) if (!codes[s]) live[L++] = s;
+        if (!loaded) {
+            L = 0;
+            for (long s = 0; s < ns; s++) if (!codes[s]) live[L++] = s;
+            if (L > 0) {
+                bw.P = (L + bw.pw - 1) / bw.pw * bw.pw;
+                panel_load(cs, live, L, &bw);
+            }
+            loaded = 1; stepped = 0;
+        }
         mode_shapes(c0, pos, v);
         for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
@@ -1411,26 +1619,33 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             break;
         }
         int capture = (phase + k + 1) % every == 0;
-        if (L > 0) {
-            bw.P = (L + bw.pw - 1) / bw.pw * bw.pw;
-            batch_solve(cs, live, L, &bw, pos, v, accel, speed_ref, has_contact, divergence_limit, speed_floor, cstep);
-        }
+        if (L > 0) batch_solve(cs, live, L, &bw, pos, v, accel, speed_ref, has_contact, divergence_limit, speed_floor, cstep);
+        stepped = 1;
+        int any_failed = 0;
+        for (long j = 0; j < L; j++) if (cstep[j]) { codes[live[j]] = cstep[j]; failed++; any_failed = 1; }
+        if (L > 0 && peaks_shared) batch_peaks(cs, live, L, &bw, cstep, v, has_contact, speed_floor);
         for (long j = 0; j < L; j++) {
-            long s = live[j];
-            vbi_ctx *c = cs[s];
-            if (cstep[j]) { codes[s] = cstep[j]; failed++; continue; }
-            peaks_update(c, v, has_contact, speed_floor);
+            vbi_ctx *c = cs[live[j]];
+            if (cstep[j]) continue;
+            /* a sample's own buffers are written only where they are read: here, after a failure (the panels
+             * are laid out anew for the samples left) and at the end of the call */
+            int store = !peaks_shared || capture || any_failed;
+            if (store) panel_store(c, &bw, j);
+            if (!peaks_shared) peaks_update(c, v, has_contact, speed_floor);
             if (capture) {
                 c->rec_time[row] = time + dt; c->rec_position[row] = pos; c->rec_speed[row] = v;
                 vbi_capture(c, row);
             }
         }
+        if (any_failed) loaded = 0;
         time += dt; position = pos; speed = v;
         if (capture) {
             row++;
             if (row >= row_cap) { k++; break; }
         }
     }
+    if (loaded && stepped) /* the latest states of the live samples (after a failure they were stored at once) */
+        for (long j = 0; j < L; j++) panel_store(cs[live[j]], &bw, j);
     free(work); free(ints); free(cstep);
     scal[0] = time; scal[1] = position; scal[2] = speed; scal[3] = (double)since; scal[4] = s_inv_valid ? 1.0 : 0.0;
     counts[0] = k; counts[1] = row - row0;
