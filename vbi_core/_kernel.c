@@ -769,6 +769,11 @@ static inline void sincos_simd(double x, double *s_out, double *c_out) {
     *c_out = ((quadrant + 1) & 2) ? -c : c;
 }
 
+/* sincos_simd over n values (for the tests that hold it to libm) */
+void vbi_sincos(long n, const double *x, double *s, double *c) {
+    for (long i = 0; i < n; i++) sincos_simd(x[i], s + i, c + i);
+}
+
 /* The rail's forces on the two wheels of wheelset k of car `car` for P columns at once (a lockstep batch's
  * samples, or P = 1: one run), as record.Recorder._wheels has them: P (vertical, from λ = D u − r) and Q
  * (lateral, from the creep law split between the wheels; NaN without contact, 0 for a wheelset without
