@@ -1040,6 +1040,64 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
 #define MADD(a, b, c) ((a) * (b) + (c))
 #endif
 
+/* Full-width panels (the v4 build): with P = 8 a row of a panel (a sample's 8 columns) is one v8d, one zmm
+ * register.  A block of C of 8 rows × 1 vector (6 × 2, 4 × 3 where the width allows: fewer loads of A) stays
+ * in registers while k runs: 8 to 12 independent sums cover the latency of the two fma ports (12 rows × 1 ran
+ * out of general registers for the rows of A, no faster).  Each element of C is
+ * summed over k in the same order as by mm_panels, so the numbers are the same.  Tail rows repeat the block's
+ * last row instead of a narrower block: a repeated row is loaded, summed and stored twice with the same
+ * numbers, where a short block would wait on fewer sums.  Without AVX-512 a v8d is no register (the v3 build
+ * spends twice the time of mm_panels' own pw == 8 code, measured): those builds keep that code. */
+#if defined(__AVX512F__)
+typedef double v8d __attribute__((vector_size(64)));
+static inline v8d v8_load(const double *p) { v8d v; memcpy(&v, p, sizeof v); return v; }
+static inline void v8_store(double *p, v8d v) { memcpy(p, &v, sizeof v); }
+
+/* MADD on a v8d, e a scalar */
+#ifdef FP_FAST_FMA
+#include <immintrin.h>
+#define VMADD(e, b, c) ((v8d)_mm512_fmadd_pd(_mm512_set1_pd(e), (__m512d)(b), (__m512d)(c)))
+#else
+#define VMADD(e, b, c) ((e) * (b) + (c))
+#endif
+
+static inline void mm_block8(const long *r, long kn, const long *kl, const double *restrict A, long ars, long acs,
+                             const double *restrict B, long ldb, double *restrict C, long ldc, long j0, const long nr,
+                             const long nv) {
+    v8d x[12][3];
+    _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++)
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[q][v] = v8_load(C + r[q] * ldc + j0 + 8 * v);
+    for (long kk = 0; kk < kn; kk++) {
+        long k = kl ? kl[kk] : kk;
+        const double *b = B + k * ldb + j0;
+        v8d bv[3];
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) bv[v] = v8_load(b + 8 * v);
+        _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++) {
+            double e = A[r[q] * ars + k * acs];
+            _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[q][v] = VMADD(e, bv[v], x[q][v]);
+        }
+    }
+    _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++)
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) v8_store(C + r[q] * ldc + j0 + 8 * v, x[q][v]);
+}
+
+/* as mm_panels for pw == 8: blocks of 8 rows × 1 vector, 6 × 2 or 4 × 3 (the widest strip the width leaves) */
+static inline void mm_wide8(long m, const long *il, long kn, const long *kl, const double *restrict A, long ars,
+                            long acs, const double *restrict B, long ldb, double *restrict C, long ldc, long width) {
+    for (long j0 = 0; j0 < width;) {
+        long nv = width - j0 >= 24 ? 3 : width - j0 >= 16 ? 2 : 1, nr = nv == 1 ? 8 : 12 / nv;
+        for (long i = 0; i < m; i += nr) {
+            long r[12];
+            for (long q = 0; q < nr; q++) { long iq = i + q < m ? i + q : m - 1; r[q] = il ? il[iq] : iq; }
+            if (nv == 3) mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 4, 3);
+            else if (nv == 2) mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 6, 2);
+            else mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 8, 1);
+        }
+        j0 += 8 * nv;
+    }
+}
+#endif
+
 /* C[i][0..width) += Σ_k A(i, k) B[k][0..width) for rows i (il[i] if il) and k (kl[k] if kl);
  * A(i, k) = A[i * ars + k * acs]; width a multiple of the panel pw (4 or 8, a constant where inlined):
  * a block of 4 rows × pw columns of C is held in registers while k runs. */
@@ -1047,6 +1105,9 @@ static inline void mm_panels(long m, const long *il, long kn, const long *kl, co
                              long acs, const double *restrict B, long ldb, double *restrict C, long ldc, long width,
                              const long pw, const int dense) {
     if (dense) { kl = 0; acs = 1; } /* constants where inlined: plain rows of A, every k */
+#if defined(__AVX512F__)
+    if (pw == 8) { mm_wide8(m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, width); return; }
+#endif
     for (long j0 = 0; j0 < width; j0 += pw) {
         long i = 0;
         /* narrow panels: 8 rows at a time, so that enough sums are in flight */
