@@ -15,4 +15,5 @@
 #define vbi_peaks VBI_CAT(vbi_peaks, VBI_SUFFIX)
 #define vbi_advance VBI_CAT(vbi_advance, VBI_SUFFIX)
 #define vbi_advance_batch VBI_CAT(vbi_advance_batch, VBI_SUFFIX)
+#define vbi_sincos VBI_CAT(vbi_sincos, VBI_SUFFIX)
 #include "../../vbi_core/_kernel.c"
