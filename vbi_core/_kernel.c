@@ -16,11 +16,11 @@ typedef struct {
     long nc, nw, nf, ni, nb, nin;
     /* geometry */
     double *offsets;            /* (c w) */
-    double *mode_base, *mode_diff; /* (nm + 2, i_per_ws * N) = rows of (3, N) */
+    double *mode_base; /* (nm + 2, i_per_ws * N) = rows of (3, N) */
     double mode_scale, mode_offset; long mode_n;
-    double *track_base, *track_diff; /* (nt + 2, 9) */
+    double *track_base; /* (nt + 2, 9) */
     double track_scale, track_offset; long track_n;
-    double *mode_d1_base, *mode_d1_diff, *mode_d2_base, *mode_d2_diff; /* Φ', Φ'' on the mode grid */
+    double *mode_d1_base, *mode_d2_base; /* Φ', Φ'' on the mode grid */
     /* condensed matrices */
     double *w_matrix;  /* (c, f + i, nin) */
     double *w_const;   /* (c, f + i) */
@@ -96,20 +96,9 @@ void vbi_capture(vbi_ctx *c, long k) {
 
 #define AT2(a, n1, i, j) ((a)[(i) * (n1) + (j)])
 
-static void gather(const double *base, const double *diff, long ncol, double scale, double offset, long n,
-                   double x, double *dst) {
-    double t = x * scale + offset;
-    if (t < 0.0) t = 0.0;
-    if (t > (double)(n + 1)) t = (double)(n + 1);
-    long i = (long)t;
-    double f = t - (double)i;
-    const double *b = base + i * ncol, *d = diff + i * ncol;
-    for (long j = 0; j < ncol; j++) dst[j] = d[j] * f + b[j];
-}
-
 /* Linear interpolation between rows i and i + 1 of a table at fractional index t,
- * 0 < t < n + 1 (the caller has checked: both rows exist); as gather with the
- * forward difference formed here, which gives the same numbers. */
+ * 0 ≤ t < n + 1 (the caller has checked: both rows exist); the forward difference is
+ * formed here as numpy forms the tables' stored ones (UniformTable.diff), so the same numbers. */
 static void gather_rows(const double *base, long ncol, double t, double *dst) {
     long i = (long)t;
     double f = t - (double)i;
@@ -242,7 +231,12 @@ static long bridge_runs(const vbi_ctx *c, long *run) {
  * without acceleration the numpy path scales by (1, V, V²), hence the two branches). */
 static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     double g[9];
-    gather(c->track_base, c->track_diff, 9, c->track_scale, c->track_offset, c->track_n, x, g);
+    /* rows i and i + 1 of the table itself, as the mode tables are read (the same numbers as its stored
+     * differences give, half the memory swept: each sample of a batch walks a table of its own) */
+    double t = x * c->track_scale + c->track_offset;
+    if (t < 0.0) t = 0.0;
+    if (t < (double)(c->track_n + 1)) gather_rows(c->track_base, 9, t, g);
+    else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof g); /* past the end: its last row, as gather */
     for (long comp = 0; comp < 3; comp++) {
         double *dst = c->track + (k * 3 + comp) * 3;
         double g0 = g[comp * 3], g1 = g[comp * 3 + 1], g2 = g[comp * 3 + 2];
@@ -282,7 +276,6 @@ static void prefetch_track_row(const vbi_ctx *c, double x, double speed) {
     if (ta > 0.0 && ta < (double)(c->track_n + 1)) {
         long row = (long)ta;
         prefetch_bytes(c->track_base + row * 9, sizeof(double) * 18);
-        prefetch_bytes(c->track_diff + row * 9, sizeof(double) * 18);
     }
 }
 

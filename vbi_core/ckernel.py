@@ -228,11 +228,11 @@ class _Ctx(ctypes.Structure):
         ("nc", ctypes.c_long), ("nw", ctypes.c_long), ("nf", ctypes.c_long), ("ni", ctypes.c_long),
         ("nb", ctypes.c_long), ("nin", ctypes.c_long),
         ("offsets", _DP),
-        ("mode_base", _DP), ("mode_diff", _DP), ("mode_scale", ctypes.c_double), ("mode_offset", ctypes.c_double),
+        ("mode_base", _DP), ("mode_scale", ctypes.c_double), ("mode_offset", ctypes.c_double),
         ("mode_n", ctypes.c_long),
-        ("track_base", _DP), ("track_diff", _DP), ("track_scale", ctypes.c_double), ("track_offset", ctypes.c_double),
+        ("track_base", _DP), ("track_scale", ctypes.c_double), ("track_offset", ctypes.c_double),
         ("track_n", ctypes.c_long),
-        ("mode_d1_base", _DP), ("mode_d1_diff", _DP), ("mode_d2_base", _DP), ("mode_d2_diff", _DP),
+        ("mode_d1_base", _DP), ("mode_d2_base", _DP),
         ("w_matrix", _DP), ("w_const", _DP), ("g_fi", _DP), ("d_ii", _DP), ("bridge_diag", _DP),
         ("bridge_history", _DP), ("nm_update", _DP), ("nm_gain", _DP),
         ("w_stride", ctypes.c_long), ("wc_stride", ctypes.c_long), ("g_stride", ctypes.c_long), ("d_stride", ctypes.c_long),
@@ -344,15 +344,12 @@ class KernelBinding:
         self._set("offsets", np.ascontiguousarray(lay.wheelset_offsets_m, dtype=float))
         m = st.modes
         self._set("mode_base", m.base.reshape(m.base.shape[0], -1))
-        self._set("mode_diff", m.diff.reshape(m.diff.shape[0], -1))
         c.mode_scale, c.mode_offset, c.mode_n = m._scale, m._offset, m.n
         for name, table in (("mode_d1", st.mode_d1), ("mode_d2", st.mode_d2)):
             self._set(f"{name}_base", table.base.reshape(table.base.shape[0], -1))
-            self._set(f"{name}_diff", table.diff.reshape(table.diff.shape[0], -1))
         if st.track_table is not None:
             t = st.track_table
             self._set("track_base", t.base)
-            self._set("track_diff", t.diff)
             c.track_scale, c.track_offset, c.track_n = t._scale, t._offset, t.n
         n_c, n_w, n_i = lay.n_cars, lay.n_wheelsets, lay.n_interface
         zero_cw = np.zeros(n_c * n_w)
