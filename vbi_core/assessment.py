@@ -82,6 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .derived import per_object
+from .peak_bounds import GroupPeaks, chunk_ranges
 from .record import SampleBlock
 from .sinks import RunMeta, Sink
 
@@ -379,23 +380,23 @@ def span_table(bridge) -> list[tuple[float, float]]:
     return [(a, b) for a, b in zip(ends[:-1], ends[1:]) if b > a]
 
 
-#: values per product's result in _abs_peak: small enough that |q @ shapes| and its max stay in the L2
-#: cache (a whole block's result is ~1.4 MB and runs slower).  The chunk does not depend on the machine's
-#: thread settings, so a run's peaks do not either (8 to 32 rows of the paper-2014 deck grid give the same
-#: peaks to the bit; 64 do not); vbi and the campaign workers run BLAS on one thread
+#: values per chunk of the deck peaks (:class:`~vbi_core.peak_bounds.GroupPeaks` bounds and, where it
+#: must, evaluates each chunk): the chunks of the former every-step loop, sized so that its result stayed
+#: in the L2 cache.  Kept, since the peaks depend on the chunking in the last bit (8 to 32 rows of the
+#: paper-2014 deck grid give the same peaks; 64 do not) and do not depend on the machine's thread settings
 _RESULT_IN_CACHE = 11_000
 
 
 def _peak_rows(shapes: np.ndarray) -> int:
-    """Rows per product of :func:`_abs_peak`."""
+    """Rows per product of the deck peaks (the chunks GroupPeaks bounds and evaluates)."""
     return max(1, _RESULT_IN_CACHE // max(1, shapes.shape[1]))
 
 
-def _abs_peak(q: np.ndarray, shapes: np.ndarray, peak: np.ndarray, rows: int | None = None) -> None:
-    """peak = max(peak, max over rows of |q @ shapes|), ``rows`` rows per product (default :func:`_peak_rows`)."""
-    rows = rows or _peak_rows(shapes)
-    for i in range(0, q.shape[0], rows):
-        np.maximum(peak, np.abs(q[i:i + rows] @ shapes).max(axis=0), out=peak)
+def _columns(q: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """q[:, cols], without a copy where cols are all of q's columns in order (the usual case)."""
+    if cols.size == q.shape[1] and q.flags.c_contiguous and np.array_equal(cols, np.arange(cols.size)):
+        return q
+    return q[:, cols]
 
 
 def _deck_grid(br) -> dict:
@@ -437,9 +438,9 @@ class AssessmentSink(Sink):
         self.spans = grid["spans"]
         self.x_defl, self.span_of, self.v_cols, self.V = grid["x_defl"], grid["span_of"], grid["v_cols"], grid["V"]
         self.x_twist, self.t_cols, self.T = grid["x_twist"], grid["t_cols"], grid["T"]
-        self.v_rows, self.t_rows = _peak_rows(self.V), _peak_rows(self.T)
-        self.w_abs = np.zeros(self.x_defl.size)
-        self.twist_abs = np.zeros(self.x_twist.size)
+        # deflection peaks per span, twist over the whole grid: the groups whose maxima deck() reports
+        self._w_peaks = GroupPeaks(self.V, self.span_of, _peak_rows(self.V))
+        self._twist_peaks = GroupPeaks(self.T, np.zeros(self.x_twist.size, int), _peak_rows(self.T))
         self.v_max = 0.0
         self._indices = None  # crossing_indices of the finished run (see indices())
         self.times = {"leading_axle_enters_s": None, "leading_axle_leaves_s": None,
@@ -450,11 +451,7 @@ class AssessmentSink(Sink):
         d = b.data
         for k in INDEX_FIELDS:
             self.rows[k].append(np.array(d[k], copy=True))
-        q = d["modal_displacement"]
-        if self.v_cols.size and self.x_defl.size:
-            _abs_peak(q[:, self.v_cols], self.V, self.w_abs, self.v_rows)
-        if self.t_cols.size:
-            _abs_peak(q[:, self.t_cols], self.T, self.twist_abs, self.t_rows)
+        self._deck_peaks(d["modal_displacement"])
         self.v_max = max(self.v_max, float(np.max(d["speed_m_s"])))
         wp = d["wheelset_position_m"].reshape(len(b), -1)
         with np.errstate(all="ignore"):
@@ -472,6 +469,28 @@ class AssessmentSink(Sink):
 
     def write(self, sample) -> None:
         self.write_block(SampleBlock({k: np.asarray(getattr(sample, k))[None] for k in self.FIELDS}))
+
+    def _deck_peaks(self, q: np.ndarray) -> None:
+        q_v = _columns(q, self.v_cols)
+        ranges = None
+        if self.v_cols.size and self.x_defl.size:
+            ranges = chunk_ranges(q_v, self._w_peaks.rows)
+            self._w_peaks.add(q_v, ranges)
+        if self.t_cols.size:
+            q_t = _columns(q, self.t_cols)
+            # the chunks' ranges serve both grids where they read the same modes in the same chunks
+            same = q_t is q_v and self._twist_peaks.rows == self._w_peaks.rows
+            self._twist_peaks.add(q_t, ranges if same else None)
+
+    @property
+    def w_abs(self) -> np.ndarray:
+        """|deflection| peak per deflection grid point; exact at each span's maximum (see GroupPeaks)."""
+        return self._w_peaks.finish()
+
+    @property
+    def twist_abs(self) -> np.ndarray:
+        """|twist| peak per twist grid point; exact at the maximum (see GroupPeaks)."""
+        return self._twist_peaks.finish()
 
     def deck(self) -> dict:
         """Twist and deflection peaks: where, how much and the limits."""

@@ -82,9 +82,23 @@ class _Rows:
     def __init__(self, n: int, dims):
         self.n = 0
         self.system = None  # the condensed matrices the rows were stepped with
+        self._dims = dims
+        self._allocate(n)
+
+    def _allocate(self, n: int) -> None:
         self.t, self.pos, self.v = np.empty(n), np.empty(n), np.empty(n)
         for f in RECORDED:
-            setattr(self, f.name, np.empty((n, *StepState.shape_of(f, dims))))
+            setattr(self, f.name, np.empty((n, *StepState.shape_of(f, self._dims))))
+
+    def hand_over(self) -> dict:
+        """The captured rows' arrays (views of the first n rows), for a block to own: the rows
+        take new arrays (rebind the kernel's capture to them), so the block needs no copy."""
+        n = self.n
+        out = {name: getattr(self, name)[:n] for name in ("t", "pos", "v", *(f.name for f in RECORDED if f.name != "state"))}
+        # no response reads the velocities: the displacements and accelerations only
+        out["state_qa"] = self.state[:n, ::2]
+        self._allocate(len(self.t))
+        return out
 
     def copy_from(self, k: int, st) -> None:
         self.t[k], self.pos[k], self.v[k] = st.time_s, st.position_m, st.speed_m_s
@@ -190,9 +204,11 @@ class Recorder:
         rows = self._rows
         if rows.n == 0:
             return None
-        block = self._compute(rows, slice(0, rows.n))
+        block = SampleBlock(_LazyFields(self, rows.hand_over(), rows.system))
         rows.n = 0
         rows.system = None
+        if self._capture_c is not None:
+            self._capture_c = self.st.kernel_capture(rows)
         return block
 
     def single(self) -> Sample:
@@ -201,23 +217,13 @@ class Recorder:
         one.system = self.st.current_system
         one.copy_from(0, self.st)
         one.n = 1
-        return self._compute(one, slice(0, 1)).row(0)
-
-    def _compute(self, rows: _Rows, sl: slice) -> SampleBlock:
-        """The responses of rows ``sl``, computed when a sink reads them: a full-rate
-        sink that reads a few fields (the limit checks) does not pay for the wheel
-        forces, and output-rate sinks get them only on the rows they keep."""
-        inputs = {name: getattr(rows, name)[sl].copy()
-                  for name in ("t", "pos", "v", *(f.name for f in RECORDED if f.name != "state"))}
-        # no response reads the velocities: the displacements and accelerations only, a third less to copy
-        inputs["state_qa"] = rows.state[sl, ::2].copy()
-        return SampleBlock(_LazyFields(self, inputs, rows.system))
+        return SampleBlock(_LazyFields(self, one.hand_over(), one.system)).row(0)
 
     def _base(self, d: dict, sys_) -> dict:
         """Everything but the wheel forces: time, position, the deck, the car bodies, the modes."""
         lay = self.st.layout
         n_c = lay.n_cars
-        state = d["state_qa"]  # [q; a] of the recorded state (see _compute)
+        state = d["state_qa"]  # [q; a] of the recorded state (see _Rows.hand_over)
         n_t = state.shape[0]
         n_vf = n_c * lay.n_free
         zb = state[:, :, n_vf:]
@@ -296,8 +302,10 @@ WHEEL_FIELDS = ("wheel_vertical_N", "wheel_lateral_N", "wheelset_relative_latera
 
 
 class _LazyFields(Mapping):
-    """A block's fields, computed per group on first read from the captured rows
-    (a copy: the recorder refills its rows after a flush)."""
+    """A block's fields, computed per group on first read from the captured rows (the
+    arrays :meth:`_Rows.hand_over` gave it): a full-rate sink that reads a few fields (the
+    limit checks) does not pay for the wheel forces, and output-rate sinks get them only
+    on the rows they keep."""
 
     def __init__(self, recorder: Recorder, inputs: dict, system):
         self._rec, self._in, self._sys, self._out = recorder, inputs, system, {}
