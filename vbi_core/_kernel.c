@@ -75,8 +75,8 @@ typedef struct {
     double half_gauge, r0, h1, g1;
     /* (c w) 1 where the wheelset is on the bridge (its mode-shape rows are not zero), from the kinematics */
     long *on_bridge;
-    /* W's factors, W = [T | (0; I)] B (vbi_core.system.CondensedSystem rhs_matrix, rhs_solve), or cp_val NULL
-     * (then W itself): B's nonzero entries row by row, car c's row a at cp_ptr[c cp_stride + a] ..
+    /* W's factors, W w = [q_f; 0] + T (B' w) (vbi_core.system.CondensedSystem rhs_matrix, rhs_solve), or cp_val
+     * NULL (then W itself): B's nonzero entries row by row, car c's row a at cp_ptr[c cp_stride + a] ..
      * cp_ptr[c cp_stride + a + 1] of cp_col, cp_val; T (c, f + i, f) */
     long *cp_ptr, *cp_col;
     double *cp_val;
@@ -431,7 +431,7 @@ static void mm8d(long m, const long *il, long kn, const long *kl, const double *
 static void mm4d(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs, const double *B,
                  long ldb, double *C, long ldc, long width);
 
-/* outv = W w + w_const for identical cars (one B and T for all) as T (B w) + w_const, as the lockstep batch forms
+/* outv = W w + w_const for identical cars (one B and T for all) as [q_f; 0] + T (B' w) + w_const, as the lockstep batch forms
  * it with the cars in place of the samples: w transposed to (nin, pw) so that each of B's few entries multiplies a
  * panel of cars in registers, then the dense T on the free rows — a fifth of the multiply–adds of W itself */
 static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
@@ -446,9 +446,10 @@ static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv
         }
         if (pw == 8) sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 8, y, 8, 8);
         else sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 4, y, 4, 4);
+        /* W w = [q_f; 0] + T (B' w): q_f is w's first nf entries (wt's first rows) */
         for (long a = 0; a < rows; a++)
             for (long j = 0; j < pw; j++)
-                o[a * pw + j] = (j < n ? c->w_const[(car0 + j) * c->wc_stride + a] : 0.0) + (a < nf ? 0.0 : y[a * pw + j]);
+                o[a * pw + j] = (j < n ? c->w_const[(car0 + j) * c->wc_stride + a] : 0.0) + (a < nf ? wt[a * pw + j] : y[a * pw + j]);
         (pw == 8 ? mm8d : mm4d)(rows, 0, nf, 0, c->t_solve, nf, 1, y, pw, o, pw, pw);
         for (long j = 0; j < n; j++)
             for (long a = 0; a < rows; a++) outv[(car0 + j) * rows + a] = o[a * pw + j];
@@ -713,6 +714,9 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     const double *s0 = c->state, *s1 = c->state + ntot, *s2 = c->state + 2 * ntot;
     double *d0 = dst, *d1 = d0 + ntot, *d2 = d1 + ntot;
     const double *restrict qq = qf;
+    /* element j reads only index j of the rows: the iterations are independent (said, since the rows may be
+     * dst's and the compiler would otherwise not vectorise the loop) */
+    _Pragma("omp simd")
     for (long j = 0; j < ntot; j++) {
         double x0 = s0[j], x1 = s1[j], x2 = s2[j], y = qq[j];
         d0[j] = u00 * x0 + u01 * x1 + u02 * x2 + g0 * y;
@@ -1233,8 +1237,9 @@ static inline void sparse_rows(const long *ptr, long nrows, const long *col, con
     }
 }
 
-/* O = W · WV + w_const car by car as T (B WV) + w_const (W = [T | (0; I)] B): B's few entries (sparse_rows) then
- * the dense T on the free rows — about a fifth of the multiply–adds of W itself.  WT: (c, nin, P). */
+/* O = W · WV + w_const car by car as [q_f; 0] + T (B' WV) + w_const (vbi_core.system.CondensedSystem): B's few
+ * entries (sparse_rows) then the dense T on the free rows — about a fifth of the multiply–adds of W itself.
+ * WT: (c, nin, P). */
 static void factored_car_products(const vbi_ctx *c, const batch_work *bw) {
     long nf = c->nf, rows = nf + c->ni, nin = c->nin, P = bw->P;
     for (long car = 0; car < c->nc; car++) {
@@ -1245,8 +1250,9 @@ static void factored_car_products(const vbi_ctx *c, const batch_work *bw) {
             if (bw->pw == 8) sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 8);
             else sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 4);
         }
+        /* W w = [q_f; 0] + T (B' w): q_f is the first nf rows of the car's WT */
         for (long a = 0; a < rows; a++)
-            for (long t = 0; t < P; t++) o[a * P + t] = k[a] + (a < nf ? 0.0 : bw->Y[a * P + t]);
+            for (long t = 0; t < P; t++) o[a * P + t] = k[a] + (a < nf ? x[a * P + t] : bw->Y[a * P + t]);
         bmm(bw, rows, 0, nf, 0, c->t_solve + car * c->t_stride, nf, 1, bw->Y, P, o, P, P);
     }
 }

@@ -275,10 +275,11 @@ class CondensedSystem:
     newmark_gain: np.ndarray  # (3,)  (Newmark.update_matrix, Newmark.update_gain)
     k0: np.ndarray | None
     c0: np.ndarray | None
-    # W's two factors, W = [T | (0; I)] B: B (c, f + i, n_w) maps w to the extended right-hand side
-    # (Newmark histories, track offsets, remainder forces: ~7 % of its entries are not zero) and
-    # T = [A_ff⁻¹; −J_if] (c, f + i, f) condenses its free rows.  The compiled kernel forms W w this way,
-    # a fifth of the multiply–adds; the numpy step keeps W itself (the reference it is tested against).
+    # W's two factors: W w = [q_f; 0] + T (B' w), T = [A_ff⁻¹; −J_if] (c, f + i, f) condensing the free
+    # rows of B' w (c, f + i, n_w): the extended right-hand side (Newmark histories, track offsets,
+    # remainder forces; ~7 % of B's entries are not zero) with −K on the free coordinates' q columns
+    # (the increment form, see condense).  The compiled kernel forms W w this way, a fifth of the
+    # multiply–adds; the numpy step keeps W itself (the reference it is tested against).
     rhs_matrix: np.ndarray | None = None
     rhs_solve: np.ndarray | None = None
 
@@ -349,7 +350,13 @@ def condense(
     l_f, l_i = layout.load_e[:, :n_f], layout.load_e[:, n_f:]
     w_matrix = np.concatenate([a_ff_inv @ b_f, b_i - j_if @ b_f], axis=1)
     w_const = np.concatenate([(a_ff_inv @ l_f[..., None])[..., 0], l_i - (j_if @ l_f[..., None])[..., 0]], axis=1)
+    # W's factors in increment form: the free coordinates' q history is A − K on their columns
+    # (H_q = a1 M + a0 C), and A_ff⁻¹ (A_ff − K_ff) = I − A_ff⁻¹ K_ff, so W w = [q_f; 0] + T (B' w) with B'
+    # taking −K on those columns.  Then B' w holds forces, not a1 M q (~1e11 where q ~ 0.4 m), whose rounding
+    # would reach q's last bit and the accelerations (4/dt² of a change of q).
+    rhs_matrix = bmat.copy()
+    rhs_matrix[:, :, :n_f] = -stiff[:, :, :n_f]
     rhs_solve = np.concatenate([a_ff_inv, -j_if], axis=1)
     return CondensedSystem(dt_s, speed_ref_m_s, nm, w_matrix, w_const, g_fi, d_ii,
                            nm.bridge_diag(omega, zeta), nm.bridge_history(omega, zeta),
-                           nm.update_matrix, nm.update_gain, k0, c0, bmat, rhs_solve)
+                           nm.update_matrix, nm.update_gain, k0, c0, rhs_matrix, rhs_solve)
