@@ -135,14 +135,18 @@ def test_mixed_train_time_loop_equals_the_numpy_step(numpy_path):
     _compare_runs(sc, numpy_path, train=train, every_step_history=True)
 
 
-def test_five_identical_cars_time_loop_equals_the_numpy_step(numpy_path):
-    # the kernel puts identical cars side by side against their shared matrices in blocks of four: five cars
-    # leave one car to the remainder path, and the cars' runs of on-bridge rows end inside the blocks
-    train = make_train([car_23dof()] * 5)
+@pytest.mark.parametrize("n_cars", [3, 5, 11])
+def test_identical_cars_time_loop_equals_the_numpy_step(numpy_path, n_cars):
+    # the kernel puts identical cars side by side against their shared matrices: in blocks of four (W's
+    # remainder path, whose z columns it still uses: five cars leave one to it, and the cars' runs of on-bridge
+    # rows end inside the blocks) and in panels of 4 or 8 cars for the factored products (three cars pad a
+    # panel of four, eleven fill one of eight and pad a second)
+    train = make_train([car_23dof()] * n_cars)
     sc = load_scenario("train-simple-span").with_overrides(duration_s=1.2)
     st, _, peaks = _compare_runs(sc, numpy_path, train=train, every_step_history=True)
-    assert st.dims.n_cars == 5 and st.kernel == "c"
-    assert st._kernel.ctx.w_stride == 0  # one shared car matrix: the blocked path ran
+    assert st.dims.n_cars == n_cars and st.kernel == "c"
+    ctx = st._kernel.ctx
+    assert ctx.w_stride == 0 and ctx.cp_stride == 0 and bool(ctx.cp_val)  # one shared car matrix, factored
     assert peaks.q_max.max() > 100.0
 
 
