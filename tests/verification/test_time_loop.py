@@ -215,12 +215,16 @@ def _single_rows(sc, train=None):
     return data.data, st.peaks()
 
 
-def test_lockstep_samples_equal_their_single_runs():
+@pytest.mark.parametrize("n_samples", [3, 11])
+def test_lockstep_samples_equal_their_single_runs(n_samples):
+    # 3 samples: one panel of 4 columns; 11: two panels of 8 (16 columns, 5 of them padding), every product's
+    # panel code at its widest
     from vbi_core.lockstep import LockstepBatch
 
     base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
     scs = [base.with_value("irregularity.seed", 11), base.with_value("irregularity.seed", 12),
            base.with_value("irregularity.spectrum", "FRA5").with_value("irregularity.seed", 13)]
+    scs += [base.with_value("irregularity.seed", 14 + k) for k in range(n_samples - 3)]
     preps = [prepare(sc) for sc in scs]
     batch = LockstepBatch([p.stepper for p in preps])
     batch.restart_peaks()
