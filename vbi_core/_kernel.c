@@ -106,6 +106,14 @@ static void gather_rows(const double *base, long ncol, double t, double *dst) {
     for (long j = 0; j < ncol; j++) dst[j] = (e[j] - b[j]) * f + b[j];
 }
 
+/* columns k and k + 1 of a row updated by pivot rows k, k + 1 with multipliers f0, f1: they restart from
+ * zero at their own pivot (the identity's columns).  Set after the row's pass, as a scalar store just before
+ * it would stall the pass's wide loads of the same line (a store is not forwarded to a wider load). */
+static inline void gj2_cols(double *r, long k, const double *rk, const double *rl, double f0, double f1) {
+    r[k] = 0.0 - f0 * rk[k] - f1 * rl[k];
+    r[k + 1] = 0.0 - f1 * rl[k + 1];
+}
+
 /* The explicit inverse of a, row-major, in place: Gauss–Jordan elimination with partial pivoting
  * (the pivot of column k the first row ≥ k of largest |a|, as an LU factorisation takes it; piv[k]
  * the row swapped with row k), the column interchanges undone at the end.  Returns 0, or the
@@ -113,9 +121,74 @@ static void gather_rows(const double *base, long ncol, double t, double *dst) {
  * matrix–vector product (inv_apply) instead of two triangular solves: the rows of a product are
  * independent (they overlap and vectorise) where a triangular solve waits on each unknown in turn.
  * The inversion is N³ multiply–adds, once per refresh, each a whole-row update (N long, vectorised);
- * measured faster than an LU factorisation followed by the inverse from its factors (dgetri's steps). */
+ * measured faster than an LU factorisation followed by the inverse from its factors (dgetri's steps).
+ * Two pivots per pass over the matrix: a row update is bound by loads and stores (2 loads and a store per
+ * multiply–add), one by both pivot rows at once takes 3 and a store for two, and four rows at a time share
+ * each load of the pivot rows (6 loads and 4 stores for eight).  Pivot k + 1 is still partial pivoting's
+ * choice: column k + 1 as pivot k leaves it is formed first (O(n)), by the row update's own expression, so
+ * every element gets the one-pivot elimination's multiply–adds in its order: the same numbers (compared
+ * to the bit on random and real S, in the three builds).  Paper-2014's S (N = 70): 0.58x the time of one
+ * pivot per pass; four pivots per pass (one row at a time) and 512-bit vectors were slower than two. */
 static long gj_invert(double *a, long n, long *piv) {
-    for (long k = 0; k < n; k++) {
+    long k = 0, rows[n > 0 ? n : 1]; /* the rows a pass updates */
+    for (; k + 2 <= n; k += 2) {
+        long p = k; double best = fabs(a[k * n + k]);
+        for (long i = k + 1; i < n; i++) { double v = fabs(a[i * n + k]); if (v > best) { best = v; p = i; } }
+        piv[k] = p;
+        if (best == 0.0) return k + 1;
+        double *rk = a + k * n, *rl = rk + n;
+        if (p != k) { double *rp = a + p * n; for (long j = 0; j < n; j++) { double t = rk[j]; rk[j] = rp[j]; rp[j] = t; } }
+        double d = 1.0 / rk[k];
+        rk[k] = 1.0; /* the identity's column k, which the inverse takes over */
+        _Pragma("omp simd")
+        for (long j = 0; j < n; j++) rk[j] *= d;
+        double g = rk[k + 1];
+        long p1 = k + 1; double best1 = fabs(rl[k + 1] - rl[k] * g);
+        for (long i = k + 2; i < n; i++) {
+            double v = fabs(a[i * n + k + 1] - a[i * n + k] * g);
+            if (v > best1) { best1 = v; p1 = i; }
+        }
+        piv[k + 1] = p1;
+        if (best1 == 0.0) return k + 2;
+        /* rows k + 1 and p1 exchanged before pivot k reaches them: that update is row by row */
+        if (p1 != k + 1) { double *rp = a + p1 * n; for (long j = 0; j < n; j++) { double t = rl[j]; rl[j] = rp[j]; rp[j] = t; } }
+        double f = rl[k];
+        rl[k] = 0.0;
+        _Pragma("omp simd")
+        for (long j = 0; j < n; j++) rl[j] -= f * rk[j];
+        double d1 = 1.0 / rl[k + 1];
+        rl[k + 1] = 1.0;
+        _Pragma("omp simd")
+        for (long j = 0; j < n; j++) rl[j] *= d1;
+        /* the other rows with work (a multiplier not zero), four at a time */
+        long m = 0;
+        for (long i = 0; i < n; i++)
+            if (i != k && i != k + 1 && (a[i * n + k] != 0.0 || a[i * n + k + 1] != 0.0)) rows[m++] = i;
+        long q = 0;
+        for (; q + 4 <= m; q += 4) {
+            double *r0 = a + rows[q] * n, *r1 = a + rows[q + 1] * n, *r2 = a + rows[q + 2] * n, *r3 = a + rows[q + 3] * n;
+            double e0 = r0[k], e1 = r1[k], e2 = r2[k], e3 = r3[k];
+            double h0 = r0[k + 1] - e0 * g, h1 = r1[k + 1] - e1 * g, h2 = r2[k + 1] - e2 * g, h3 = r3[k + 1] - e3 * g;
+            _Pragma("omp simd")
+            for (long j = 0; j < n; j++) {
+                double x = rk[j], y = rl[j];
+                r0[j] = r0[j] - e0 * x - h0 * y; r1[j] = r1[j] - e1 * x - h1 * y;
+                r2[j] = r2[j] - e2 * x - h2 * y; r3[j] = r3[j] - e3 * x - h3 * y;
+            }
+            gj2_cols(r0, k, rk, rl, e0, h0); gj2_cols(r1, k, rk, rl, e1, h1); gj2_cols(r2, k, rk, rl, e2, h2); gj2_cols(r3, k, rk, rl, e3, h3);
+        }
+        for (; q < m; q++) { /* the last few alone */
+            double *r0 = a + rows[q] * n, e0 = r0[k], h0 = r0[k + 1] - e0 * g;
+            _Pragma("omp simd")
+            for (long j = 0; j < n; j++) r0[j] = r0[j] - e0 * rk[j] - h0 * rl[j];
+            gj2_cols(r0, k, rk, rl, e0, h0);
+        }
+        /* row k by pivot k + 1 last: the other rows' updates read it as pivot k left it */
+        _Pragma("omp simd")
+        for (long j = 0; j < n; j++) rk[j] -= g * rl[j];
+        rk[k + 1] = 0.0 - g * rl[k + 1];
+    }
+    for (; k < n; k++) {
         long p = k; double best = fabs(a[k * n + k]);
         for (long i = k + 1; i < n; i++) { double v = fabs(a[i * n + k]); if (v > best) { best = v; p = i; } }
         piv[k] = p;
@@ -129,9 +202,9 @@ static long gj_invert(double *a, long n, long *piv) {
         for (long i = 0; i < n; i++) {
             double *ri = a + i * n, f = ri[k];
             if (i == k || f == 0.0) continue;
-            ri[k] = 0.0;
             _Pragma("omp simd")
             for (long j = 0; j < n; j++) ri[j] -= f * rk[j];
+            ri[k] = 0.0 - f * rk[k];
         }
     }
     for (long j = n - 1; j >= 0; j--) {
@@ -368,31 +441,74 @@ void vbi_kinematics(vbi_ctx *c, double position, double speed, double accel, int
     kinematics(c, position, speed, accel, external_track, 1);
 }
 
+/* a·b + c, fused where the target has a fast fma (C99's FP_FAST_FMA: the x86-64-v3 and v4 builds), else as
+ * written (the kernel is compiled with -std=c99, which does not contract a·b + c by itself) */
+#ifdef FP_FAST_FMA
+#define MADD(a, b, c) fma((a), (b), (c))
+#else
+#define MADD(a, b, c) ((a) * (b) + (c))
+#endif
+
+static void mm8(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs, const double *B,
+                long ldb, double *C, long ldc, long width);
+
+/* C[i][0..w) = Σ_k A(i, k) B[k][0..w) for rows i (il[i] if il) and k (kl[k]) as mm8, for any width w:
+ * register blocks on the first w − w mod 8 columns, then once more on the last 8, which overlap the first
+ * part: the overlapped columns are reset to zero and summed again in the same order, to the same numbers.
+ * Narrower than 8: plain loops.  (mm4, 4 columns a block, was slower in the v3 and baseline builds.) */
+static void mm_rows(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs,
+                    const double *B, long ldb, double *C, long ldc, long w) {
+    const long pw = 8;
+    for (long i = 0; i < m; i++) memset(C + (il ? il[i] : i) * ldc, 0, sizeof(double) * (size_t)w);
+    if (w < pw) {
+        for (long i = 0; i < m; i++) {
+            long r = il ? il[i] : i;
+            double *cr = C + r * ldc;
+            for (long kk = 0; kk < kn; kk++) {
+                long k = kl[kk];
+                double e = A[r * ars + k * acs];
+                const double *b = B + k * ldb;
+                for (long j = 0; j < w; j++) cr[j] = MADD(e, b[j], cr[j]);
+            }
+        }
+        return;
+    }
+    long wp = w - w % pw;
+    mm8(m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, wp);
+    if (wp == w) return;
+    for (long i = 0; i < m; i++) memset(C + (il ? il[i] : i) * ldc + w - pw, 0, sizeof(double) * (size_t)(wp - (w - pw)));
+    mm8(m, il, kn, kl, A, ars, acs, B + w - pw, ldb, C + w - pw, ldc, pw);
+}
+
 /* S = Λ + Σ Φᵀ D Φ, inverted into c->s_inv: after a refresh it holds S⁻¹ (row-major; the buffer keeps
  * its name from the LU factors it once held) and c->piv the row pivots of the elimination that formed it
- * (in 0..N−1, as before; a step no longer reads them).  Returns 0, or the failing column + 1. */
+ * (in 0..N−1, as before; a step no longer reads them).  Returns 0, or the failing column + 1.
+ * Both products are register-blocked (mm_rows) over the on-bridge interface rows only, which the other
+ * rows' zero Φ would add nothing to: E = D Φ car by car (D's zeros included: a dense 12 × 12 block
+ * in registers beats skipping them), then S = Φᵀ E with Φ's elements broadcast from its own rows
+ * (no transposed copies). */
 long vbi_refresh(vbi_ctx *c) {
     long nb = c->nb, ni = c->ni, nrow = c->nc * ni;
     double *s = c->s_inv;
-    double *e = c->tmp; /* (c i, N): E = D Φ, car by car */
-    for (long car = 0; car < c->nc; car++) {
-        const double *ph = c->phi + car * ni * nb;
-        const double *d = c->d_ii + car * c->d_stride;
-        for (long a = 0; a < ni; a++) {
-            double *row = e + (car * ni + a) * nb;
-            for (long n = 0; n < nb; n++) row[n] = 0.0;
-            for (long b = 0; b < ni; b++) {
-                double dab = d[a * ni + b];
-                if (dab == 0.0 || !c->on_bridge[(car * ni + b) / 3]) continue;
-                const double *pb = ph + b * nb;
-                for (long n = 0; n < nb; n++) row[n] += dab * pb[n];
-            }
-        }
+    double *e = c->tmp; /* (c i, N): E = D Φ, its on-bridge rows */
+    long on[nrow > 0 ? nrow : 1], non = 0;
+    for (long r = 0; r < nrow; r++) if (c->on_bridge[r / 3]) on[non++] = r;
+    for (long q = 0; q < non;) {
+        long car = on[q] / ni, q1 = q;
+        while (q1 < non && on[q1] / ni == car) q1++;
+        long loc[q1 - q]; /* the car's on-bridge rows, within the car */
+        for (long t = q; t < q1; t++) loc[t - q] = on[t] - car * ni;
+        mm_rows(q1 - q, loc, q1 - q, loc, c->d_ii + car * c->d_stride, ni, 1, c->phi + car * ni * nb, nb,
+                e + car * ni * nb, nb, nb);
+        q = q1;
     }
-    /* S = Λ + Φᵀ E over the on-bridge rows, as dot products of the columns of Φ and E: both transposed
-     * first (N × on rows), so that each element of S is one contiguous dot and a block of them shares loads */
-    long non = 0;
-    for (long r = 0; r < nrow; r++) if (c->on_bridge[r / 3]) non++;
+#if defined(__AVX__)
+    if (non) mm_rows(nb, 0, non, on, c->phi, 1, nb, e, nb, s, nb, nb);
+    else memset(s, 0, sizeof(double) * (size_t)(nb * nb));
+#else
+    /* the baseline build (16 SSE registers: mm8's blocks spill, 1.5x the time of these dots, measured): dot
+     * products of the columns of Φ and E, both transposed first (N × on rows), so that each element of S is
+     * one contiguous dot and a block of them shares loads */
     double *pt = non ? malloc(sizeof(double) * (size_t)(2 * nb * non)) : NULL;
     if (pt) {
         double *et = pt + nb * non;
@@ -410,15 +526,15 @@ long vbi_refresh(vbi_ctx *c) {
         for (long n = 0; n < nb; n++) {
             double *sn = s + n * nb;
             for (long m = 0; m < nb; m++) sn[m] = 0.0;
-            for (long r = 0; r < nrow; r++) {
-                if (!c->on_bridge[r / 3]) continue;
-                double p = c->phi[r * nb + n];
+            for (long q = 0; q < non; q++) {
+                double p = c->phi[on[q] * nb + n];
                 if (p == 0.0) continue;
-                const double *er = e + r * nb;
+                const double *er = e + on[q] * nb;
                 for (long m = 0; m < nb; m++) sn[m] += p * er[m];
             }
         }
     }
+#endif
     for (long n = 0; n < nb; n++) s[n * nb + n] += c->bridge_diag[n];
     return gj_invert(s, nb, c->piv);
 }
@@ -1028,14 +1144,6 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
  * once and multiplies a whole panel of samples, held in registers.  The contact (the
  * nonlinear remainder), the divergence check, the Newmark update and the peaks stay per
  * sample, in the sample's own buffers. */
-
-/* a·b + c, fused where the target has a fast fma (C99's FP_FAST_FMA: the x86-64-v3 and v4 builds), else as
- * written (the kernel is compiled with -std=c99, which does not contract a·b + c by itself) */
-#ifdef FP_FAST_FMA
-#define MADD(a, b, c) fma((a), (b), (c))
-#else
-#define MADD(a, b, c) ((a) * (b) + (c))
-#endif
 
 /* Full-width panels (the v4 build): with P = 8 a row of a panel (a sample's 8 columns) is one v8d, one zmm
  * register.  A block of C of 8 rows × 1 vector (6 × 2, 4 × 3 where the width allows: fewer loads of A) stays
