@@ -10,6 +10,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <stdint.h>
 
 typedef struct {
     /* sizes */
@@ -273,11 +274,16 @@ static void dots(const double *restrict A, long lda, long na, const double *rest
             double s[4] = {s0, s1, s2, s3};
             for (long r = 0; r < 4; r++) { double *d = C + i * ci + (j + r) * cj; *d = accumulate ? *d + s[r] : s[r]; }
         }
-        for (; j < nbr; j++) {
-            const double *b0 = B + j * ldb; double s0 = 0.0;
-            _Pragma("omp simd reduction(+:s0)")
-            for (long t = 0; t < k; t++) s0 += b0[t] * a0[t];
-            double *d = C + i * ci + j * cj; *d = accumulate ? *d + s0 : s0;
+        if (j < nbr) {
+            /* the last one to three rows in one pass (a missing row repeats the one before): alone, each of these
+             * sums would be a chain of k / width dependent multiply–adds (a bridge's three stations, S⁻¹'s last two) */
+            long m = nbr - j;
+            const double *b0 = B + j * ldb, *b1 = m > 1 ? b0 + ldb : b0, *b2 = m > 2 ? b1 + ldb : b1;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+            _Pragma("omp simd reduction(+:s0,s1,s2)")
+            for (long t = 0; t < k; t++) { double x = a0[t]; s0 += b0[t] * x; s1 += b1[t] * x; s2 += b2[t] * x; }
+            double s[3] = {s0, s1, s2};
+            for (long r = 0; r < m; r++) { double *d = C + i * ci + (j + r) * cj; *d = accumulate ? *d + s[r] : s[r]; }
         }
     }
 }
@@ -352,22 +358,68 @@ static void prefetch_track_row(const vbi_ctx *c, double x, double speed) {
     }
 }
 
-/* A wheelset's three rows of Φ at fractional table index t into dst (as gather_rows), and while they are
- * in registers the rows' dot products with the bridge's q, v, a of the last step into ps (3 × 3) */
-static void gather_state(const vbi_ctx *c, double t, double *restrict dst, double *restrict ps) {
-    long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, i = (long)t;
-    double f = t - (double)i;
+/* Two wheelsets' three rows of Φ at fractional table indices ta, tb into da, db (as gather_rows), and while
+ * they are in registers the rows' dot products with the bridge's q, v, a of the last step into psa, psb
+ * (3 × 3 each).  Two at once: each load of q, v, a serves both (the pass is bound by its loads); a lone
+ * wheelset passes itself twice, its second copy into scratch. */
+static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restrict da, double *restrict db,
+                          double *restrict psa, double *restrict psb) {
+    long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, ia = (long)ta, ib = (long)tb;
+    double fa = ta - (double)ia, fb = tb - (double)ib;
     const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
-    const double *b = c->mode_base + i * 3 * nb, *e = b + 3 * nb;
+    const double *ba = c->mode_base + ia * 3 * nb, *ea = ba + 3 * nb;
+    const double *bb = c->mode_base + ib * 3 * nb, *eb = bb + 3 * nb;
     for (long comp = 0; comp < 3; comp++) {
-        const double *bc = b + comp * nb, *ec = e + comp * nb;
-        double *dc = dst + comp * nb, s0 = 0.0, s1 = 0.0, s2 = 0.0;
-        _Pragma("omp simd reduction(+:s0,s1,s2)")
+        const double *bac = ba + comp * nb, *eac = ea + comp * nb, *bbc = bb + comp * nb, *ebc = eb + comp * nb;
+        double *dac = da + comp * nb, *dbc = db + comp * nb;
+        double sa0 = 0.0, sa1 = 0.0, sa2 = 0.0, sb0 = 0.0, sb1 = 0.0, sb2 = 0.0;
+        _Pragma("omp simd reduction(+:sa0,sa1,sa2,sb0,sb1,sb2)")
         for (long n = 0; n < nb; n++) {
-            double p = (ec[n] - bc[n]) * f + bc[n];
-            dc[n] = p; s0 += p * qn[n]; s1 += p * vn[n]; s2 += p * an[n];
+            double q = qn[n], v = vn[n], a = an[n];
+            double pa = (eac[n] - bac[n]) * fa + bac[n], pb = (ebc[n] - bbc[n]) * fb + bbc[n];
+            dac[n] = pa; sa0 += pa * q; sa1 += pa * v; sa2 += pa * a;
+            dbc[n] = pb; sb0 += pb * q; sb1 += pb * v; sb2 += pb * a;
         }
-        ps[comp * 3] = s0; ps[comp * 3 + 1] = s1; ps[comp * 3 + 2] = s2;
+        psa[comp * 3] = sa0; psa[comp * 3 + 1] = sa1; psa[comp * 3 + 2] = sa2;
+        psb[comp * 3] = sb0; psb[comp * 3 + 1] = sb1; psb[comp * 3 + 2] = sb2;
+    }
+}
+
+/* The convective terms of two wheelsets at fractional table indices ta, tb (the wheel moves over the deflected
+ * deck): Φ' and Φ'' interpolated and dotted with the bridge's q, v in one pass, without storing them, and added
+ * into their track state ga, gb (3 × 3 each; gb NULL: a lone wheelset, passed twice).  Two at once as
+ * gather_state2. */
+static void convective2(const vbi_ctx *c, double ta, double tb, double speed, double accel, double *ga, double *gb) {
+    long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, ia = (long)ta, ib = (long)tb;
+    double fa = ta - (double)ia, fb = tb - (double)ib;
+    const double *qn = c->state + nvf, *vn = qn + ntot; /* bridge q, v of the last step */
+    /* rows i and i + 1 of the tables themselves rather than a row of stored differences:
+     * the same numbers (the differences are formed the same way), half the memory swept */
+    const double *a1 = c->mode_d1_base + ia * 3 * nb, *a2 = c->mode_d2_base + ia * 3 * nb;
+    const double *b1 = c->mode_d1_base + ib * 3 * nb, *b2 = c->mode_d2_base + ib * 3 * nb;
+    for (long comp = 0; comp < 3; comp++) {
+        const double *pa1 = a1 + comp * nb, *pa1e = pa1 + 3 * nb, *pa2 = a2 + comp * nb, *pa2e = pa2 + 3 * nb;
+        const double *pb1 = b1 + comp * nb, *pb1e = pb1 + 3 * nb, *pb2 = b2 + comp * nb, *pb2e = pb2 + 3 * nb;
+        /* the dots with both rows, interpolated after: more sums in flight than rows */
+        double a1q = 0.0, a1qe = 0.0, a1v = 0.0, a1ve = 0.0, a2q = 0.0, a2qe = 0.0;
+        double b1q = 0.0, b1qe = 0.0, b1v = 0.0, b1ve = 0.0, b2q = 0.0, b2qe = 0.0;
+        _Pragma("omp simd reduction(+:a1q,a1qe,a1v,a1ve,a2q,a2qe,b1q,b1qe,b1v,b1ve,b2q,b2qe)")
+        for (long n = 0; n < nb; n++) {
+            double x = qn[n], y = vn[n];
+            a1q += pa1[n] * x; a1qe += pa1e[n] * x; a1v += pa1[n] * y; a1ve += pa1e[n] * y;
+            a2q += pa2[n] * x; a2qe += pa2e[n] * x;
+            b1q += pb1[n] * x; b1qe += pb1e[n] * x; b1v += pb1[n] * y; b1ve += pb1e[n] * y;
+            b2q += pb2[n] * x; b2qe += pb2e[n] * x;
+        }
+        double s1q = a1q + fa * (a1qe - a1q), s1v = a1v + fa * (a1ve - a1v), s2q = a2q + fa * (a2qe - a2q);
+        double *dst = ga + comp * 3;
+        dst[1] += speed * s1q;
+        dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
+        if (!gb) continue;
+        s1q = b1q + fb * (b1qe - b1q); s1v = b1v + fb * (b1ve - b1v); s2q = b2q + fb * (b2qe - b2q);
+        dst = gb + comp * 3;
+        dst[1] += speed * s1q;
+        dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
     }
 }
 
@@ -387,18 +439,18 @@ static void phi_state_rows(const vbi_ctx *c, const double *rows, double *ps) {
  * batch shares them, and on_bridge, with its first sample), the bridge interface state Φ [q v a] of the
  * last step (phi_state, for vbi_solve) and (unless external) the track state. */
 static void kinematics(vbi_ctx *c, double position, double speed, double accel, int external_track, int gather_modes) {
-    long nrows = c->nc * c->nw, nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb;
-    const double *qn = c->state + nvf, *vn = c->state + ntot + nvf; /* bridge q, v of the last step */
+    long nrows = c->nc * c->nw, nb = c->nb;
+    /* the on-bridge wheelsets and their table indices, for the passes that take two at a time */
+    long on_k[nrows + 1]; double on_t[nrows + 1]; long non = 0;
     for (long k = 0; k < nrows; k++) {
         double x = position + c->offsets[k];
         long on = c->on_bridge[k];
+        double tk = x * c->mode_scale + c->mode_offset;
         if (gather_modes) {
             /* off the bridge the tables' padding rows are zero: skip the gather and every product with them */
-            double tk = x * c->mode_scale + c->mode_offset;
             on = tk > 0.0 && tk < (double)(c->mode_n + 1);
             c->on_bridge[k] = on;
-            if (on) gather_state(c, tk, c->phi + k * 3 * nb, c->phi_state + k * 9);
-            else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
+            if (!on) memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
             prefetch_mode_rows(c, x, speed, tk);
         }
         if (!on) for (long j = 0; j < 9; j++) c->phi_state[k * 9 + j] = 0.0;
@@ -408,32 +460,18 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
             prefetch_track_row(c, x, speed);
         }
         if (!on) continue;
-        /* convective terms: the wheel moves over the deflected deck; Φ' and Φ''
-         * are interpolated and dotted in one pass, without storing them */
-        double t = x * c->mode_scale + c->mode_offset;
-        if (t < 0.0) t = 0.0;
-        if (t > (double)(c->mode_n + 1)) t = (double)(c->mode_n + 1);
-        long i = (long)t;
-        double f = t - (double)i;
-        /* rows i and i + 1 of the tables themselves rather than a row of stored differences:
-         * the same numbers (the differences are formed the same way), half the memory swept */
-        const double *b1 = c->mode_d1_base + i * 3 * nb, *e1 = b1 + 3 * nb;
-        const double *b2 = c->mode_d2_base + i * 3 * nb, *e2 = b2 + 3 * nb;
-        for (long comp = 0; comp < 3; comp++) {
-            const double *pb1 = b1 + comp * nb, *pe1 = e1 + comp * nb, *pb2 = b2 + comp * nb, *pe2 = e2 + comp * nb;
-            /* the dots with both rows, interpolated after: six sums in flight instead of three */
-            double b1q = 0.0, e1q = 0.0, b1v = 0.0, e1v = 0.0, b2q = 0.0, e2q = 0.0;
-            _Pragma("omp simd reduction(+:b1q,e1q,b1v,e1v,b2q,e2q)")
-            for (long n = 0; n < nb; n++) {
-                double x = qn[n], y = vn[n];
-                b1q += pb1[n] * x; e1q += pe1[n] * x; b1v += pb1[n] * y; e1v += pe1[n] * y;
-                b2q += pb2[n] * x; e2q += pe2[n] * x;
-            }
-            double s1q = b1q + f * (e1q - b1q), s1v = b1v + f * (e1v - b1v), s2q = b2q + f * (e2q - b2q);
-            double *dst = c->track + (k * 3 + comp) * 3;
-            dst[1] += speed * s1q;
-            dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
-        }
+        if (tk < 0.0) tk = 0.0;
+        if (tk > (double)(c->mode_n + 1)) tk = (double)(c->mode_n + 1);
+        on_k[non] = k; on_t[non] = tk; non++;
+    }
+    double scratch[3 * nb + 9];
+    for (long m = 0; m < non; m += 2) {
+        long ka = on_k[m], kb = m + 1 < non ? on_k[m + 1] : -1;
+        double ta = on_t[m], tb = kb >= 0 ? on_t[m + 1] : ta;
+        if (gather_modes)
+            gather_state2(c, ta, tb, c->phi + ka * 3 * nb, kb >= 0 ? c->phi + kb * 3 * nb : scratch,
+                          c->phi_state + ka * 9, kb >= 0 ? c->phi_state + kb * 9 : scratch + 3 * nb);
+        convective2(c, ta, tb, speed, accel, c->track + ka * 9, kb >= 0 ? c->track + kb * 9 : NULL);
     }
 }
 
@@ -555,11 +593,20 @@ static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv
     double wt[nin * pw], y[rows * pw], o[rows * pw];
     for (long car0 = 0; car0 < nc; car0 += pw) {
         long n = nc - car0 < pw ? nc - car0 : pw;
-        for (long j = 0; j < pw; j++) {
-            const double *w = wv + (car0 + j) * nin;
-            if (j < n) for (long col = 0; col < nin; col++) wt[col * pw + j] = w[col];
-            else for (long col = 0; col < nin; col++) wt[col * pw + j] = 0.0;
-        }
+        if (n == pw) {
+            /* a full panel column by column: each row of wt one contiguous store (car by car, every entry was a
+             * store of its own, and the stores were what the transposition waited on: half its time, measured) */
+            const double *w0 = wv + car0 * nin;
+            for (long col = 0; col < nin; col++) {
+                double *d = wt + col * pw;
+                for (long j = 0; j < pw; j++) d[j] = w0[j * nin + col];
+            }
+        } else
+            for (long j = 0; j < pw; j++) {
+                const double *w = wv + (car0 + j) * nin;
+                if (j < n) for (long col = 0; col < nin; col++) wt[col * pw + j] = w[col];
+                else for (long col = 0; col < nin; col++) wt[col * pw + j] = 0.0;
+            }
         if (pw == 8) sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 8, y, 8, 8);
         else sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 4, y, 4, 4);
         /* W w = [q_f; 0] + T (B' w): q_f is w's first nf entries (wt's first rows) */
@@ -569,6 +616,29 @@ static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv
         (pw == 8 ? mm8d : mm4d)(rows, 0, nf, 0, c->t_solve, nf, 1, y, pw, o, pw, pw);
         for (long j = 0; j < n; j++)
             for (long a = 0; a < rows; a++) outv[(car0 + j) * rows + a] = o[a * pw + j];
+    }
+}
+
+/* Y[car ldy + a] = Σ_j M[a ldm + j] X[car ldx + j] (+ the old Y when accumulate) for every car, a < m, j < k: dots'
+ * product of the cars' vectors (rows of X) with one matrix M that identical cars share, formed as the factored
+ * car products are, the cars side by side in panels (X transposed, a car per lane) so that each entry of M
+ * multiplies a panel in registers.  For short products (k a dozen: G u, D u, W's z columns) a dot per element
+ * spent its time summing across the lanes of its vector; here nothing is summed across lanes. */
+static void cars_times(const vbi_ctx *c, const double *X, long ldx, long k, const double *M, long ldm, long m, double *Y,
+                       long ldy, int accumulate) {
+    long nc = c->nc, pw = nc > 4 ? 8 : 4;
+    double xt[k * pw], o[m * pw];
+    for (long car0 = 0; car0 < nc; car0 += pw) {
+        long n = nc - car0 < pw ? nc - car0 : pw;
+        const double *x0 = X + car0 * ldx;
+        double *y0 = Y + car0 * ldy;
+        for (long j = 0; j < k; j++)
+            for (long t = 0; t < pw; t++) xt[j * pw + t] = t < n ? x0[t * ldx + j] : 0.0;
+        for (long a = 0; a < m; a++)
+            for (long t = 0; t < pw; t++) o[a * pw + t] = accumulate && t < n ? y0[t * ldy + a] : 0.0;
+        (pw == 8 ? mm8d : mm4d)(m, 0, k, 0, M, ldm, 1, xt, pw, o, pw, pw);
+        for (long t = 0; t < n; t++)
+            for (long a = 0; a < m; a++) y0[t * ldy + a] = o[a * pw + t];
     }
 }
 
@@ -604,14 +674,16 @@ static void phi_times(vbi_ctx *c, const long *run, long nrun, const double *q) {
 static void recover(vbi_ctx *c, const long *run, long nrun, const double *q, double *qf) {
     long ni = c->ni, nf = c->nf, rows = nf + ni;
     phi_times(c, run, nrun, q);
+    /* G u as blocks of products (the cars side by side against the one G of identical cars): each row of G alone
+     * is a short dot (i long) waiting on its one sum */
+    double gu[c->nc * nf];
+    if (c->g_stride == 0) cars_times(c, c->u, ni, ni, c->g_fi, ni, nf, gu, nf, 0);
+    else
+        for (long car = 0; car < c->nc; car++)
+            dots(c->u + car * ni, ni, 1, c->g_fi + car * c->g_stride, ni, nf, ni, gu + car * nf, 0, 1, 0);
     for (long car = 0; car < c->nc; car++) {
-        const double *g = c->g_fi + car * c->g_stride, *uc = c->u + car * ni, *o = c->out + car * rows;
-        for (long f = 0; f < nf; f++) {
-            double s = 0.0; const double *gf = g + f * ni;
-            _Pragma("omp simd reduction(+:s)")
-            for (long j = 0; j < ni; j++) s += gf[j] * uc[j];
-            qf[car * nf + f] = o[f] - s;
-        }
+        const double *o = c->out + car * rows;
+        for (long f = 0; f < nf; f++) qf[car * nf + f] = o[f] - gu[car * nf + f];
     }
 }
 
@@ -703,13 +775,12 @@ static int contact(vbi_ctx *c, const double *qf, double a0, double speed, double
 static void interface_residual(vbi_ctx *c, long car, const long *run, long m0, long m1) {
     long ni = c->ni;
     const double *d = c->d_ii + car * c->d_stride, *uc = c->u + car * ni;
-    for (long m = m0; m < m1; m++)
-        for (long a = run[2 * m]; a < run[2 * m + 1]; a++) {
-            const double *da = d + (a - car * ni) * ni; double s = 0.0;
-            _Pragma("omp simd reduction(+:s)")
-            for (long b = 0; b < ni; b++) s += da[b] * uc[b];
-            c->tmp[a] = c->r[a] - s;
-        }
+    for (long m = m0; m < m1; m++) {
+        /* D u of the run's rows as one block of dot products (several sums in flight, u loaded once for them) */
+        long a0 = run[2 * m], a1 = run[2 * m + 1];
+        dots(uc, ni, 1, d + (a0 - car * ni) * ni, ni, a1 - a0, ni, c->tmp + a0, 0, 1, 0);
+        for (long a = a0; a < a1; a++) c->tmp[a] = c->r[a] - c->tmp[a];
+    }
 }
 
 /* The end of the runs m0.. that belong to the car of run m0 (bridge_runs never lets a run cross cars) */
@@ -804,7 +875,7 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
         for (long car = 0; car < nc; car++)
             for (long j = 0; j < nz; j++) dz[car * nz + j] = c->z[car * nz + j] - c->w[car * nin + col_z + j];
         if (c->w_stride == 0)
-            dots(dz, nz, nc, c->w_matrix + col_z, nin, rows, nz, c->out, rows, 1, 1);
+            cars_times(c, dz, nz, nz, c->w_matrix + col_z, nin, rows, c->out, rows, 1);
         else
             for (long car = 0; car < nc; car++)
                 dots(dz + car * nz, nz, 1, c->w_matrix + car * c->w_stride + col_z, nin, rows, nz, c->out + car * rows,
@@ -887,50 +958,49 @@ void vbi_sincos(long n, const double *x, double *s, double *c) {
     for (long i = 0; i < n; i++) sincos_simd(x[i], s + i, c + i);
 }
 
-/* The rail's forces on the two wheels of wheelset k of car `car` for P columns at once (a lockstep batch's
- * samples, or P = 1: one run), as record.Recorder._wheels has them: P (vertical, from λ = D u − r) and Q
- * (lateral, from the creep law split between the wheels; NaN without contact, 0 for a wheelset without
- * lateral contact).  u, r: (c i, P), the columns innermost (so that the table look-ups, divisions and
- * sin/cos vectorise); ci_p: (5, P), the wheelset's contact inputs; into pq (4, P): P left, P right, Q left,
- * Q right.  v: the speed, floored as the creep law floors it.  The train's numbers are c0's (a batch's
- * samples share train, bridge and contact table). */
-static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *r, long P, long car, long k, double v,
-                              int has_contact, const double *ci_p, double *restrict pq) {
-    long ni = c0->ni, slot = car * c0->nw + k;
+/* x where keep is 1, +0 where it is 0, whatever x is, by masking its bits: gcc 12 leaves a loop scalar around
+ * `keep ? x : 0.0` ("control flow in loop"), and x * keep would let a non-finite x through */
+static inline double zero_unless(double x, uint64_t keep) {
+    uint64_t bits;
+    memcpy(&bits, &x, sizeof bits);
+    bits &= -keep;
+    memcpy(&x, &bits, sizeof x);
+    return x;
+}
+
+/* The rail's forces on the two wheels of n lanes at once, as record.Recorder._wheels has them: P (vertical,
+ * from λ = D u − r) and Q (lateral, from the creep law split between the wheels; NaN without contact, 0 for
+ * a wheelset without lateral contact).  A lane is a lockstep batch's sample of one wheelset, or one wheelset
+ * of a single run's train: the one formula for both, the lanes innermost (so that the table look-ups,
+ * divisions and sin/cos vectorise).  lam: (3, n) λ; ci_p: (5, n) the contact inputs; f11, f12, w (static
+ * load), mask: (n) each lane's wheelset constants; into pq (4, n): P left, P right, Q left, Q right.
+ * v: the speed, floored as the creep law floors it.  The contact table and gauge are c0's (a batch's samples
+ * share train, bridge and contact table). */
+static void wheel_forces_lanes(const vbi_ctx *c0, long n, const double *restrict lam, const double *restrict ci_p,
+                               const double *f11, const double *f12, const double *w, const double *mask, double v,
+                               int has_contact, double *restrict pq) {
     int gn = (int)c0->geo_n;
-    const double *d = c0->d_ii + car * c0->d_stride, *U = u + car * ni * P, *R = r + car * ni * P;
-    double lam[3 * P];
-    for (long a = 0; a < 3; a++) {
-        const double *da = d + (3 * k + a) * ni;
-        double *la = lam + a * P;
-        for (long t = 0; t < P; t++) la[t] = 0.0;
-        for (long b = 0; b < ni; b++) {
-            double e = da[b]; const double *ub = U + b * P;
-            _Pragma("omp simd")
-            for (long t = 0; t < P; t++) la[t] += e * ub[t];
-        }
-        const double *ra = R + (3 * k + a) * P;
-        for (long t = 0; t < P; t++) la[t] -= ra[t];
-    }
-    double *pl = pq, *pr = pq + P, *ql = pq + 2 * P, *qr = pq + 3 * P;
-    double masked = has_contact && c0->mask[slot] != 0.0;
-    double r0 = has_contact ? c0->r0 : 0.0, half_gauge = c0->half_gauge;
-    _Pragma("omp simd")
-    for (long t = 0; t < P; t++) {
-        double vertical = lam[t], lateral = lam[2 * P + t];
-        double rfv = lam[P + t] - r0 * (masked ? lateral : 0.0);
+    double *pl = pq, *pr = pq + n, *ql = pq + 2 * n, *qr = pq + 3 * n;
+    double r0 = has_contact ? c0->r0 : 0.0, half_gauge = c0->half_gauge, q_off = has_contact ? 0.0 : NAN;
+    int any_masked = 0;
+    _Pragma("omp simd reduction(|:any_masked)")
+    for (long t = 0; t < n; t++) {
+        int masked = has_contact && mask[t] != 0.0;
+        any_masked |= masked;
+        double vertical = lam[t], lateral = lam[2 * n + t];
+        double rfv = lam[n + t] - r0 * (masked ? lateral : 0.0);
         pl[t] = 0.5 * (vertical + rfv / half_gauge); pr[t] = 0.5 * (vertical - rfv / half_gauge);
-        ql[t] = qr[t] = has_contact ? 0.0 : NAN;
+        ql[t] = qr[t] = q_off;
     }
-    if (!masked) return;
+    if (!any_masked) return;
     const double *geo_b = c0->geo_base, *geo_d = c0->geo_diff, *rem_b = c0->rem_base, *rem_d = c0->rem_diff;
     double geo_inv_dy = c0->geo_inv_dy, geo_offset = c0->geo_offset, geo_tmax = c0->geo_tmax;
     double rem_y0 = c0->rem_y0, rem_inv_dy = c0->rem_inv_dy, rem_tmax = (double)(c0->rem_n - 1), h1 = c0->h1, g1 = c0->g1;
-    double f11 = c0->f11[slot], f12 = c0->f12[slot], w = c0->static_load[slot], w_half = 0.5 * w;
     _Pragma("omp simd")
-    for (long t = 0; t < P; t++) {
-        double y = ci_p[t], yaw = ci_p[P + t], y_dot = ci_p[2 * P + t], yaw_dot = ci_p[3 * P + t];
-        double roll_track = ci_p[4 * P + t], lateral = lam[2 * P + t];
+    for (long t = 0; t < n; t++) {
+        double y = ci_p[t], yaw = ci_p[n + t], y_dot = ci_p[2 * n + t], yaw_dot = ci_p[3 * n + t];
+        double roll_track = ci_p[4 * n + t], lateral = lam[2 * n + t];
+        double f11_t = f11[t], f12_t = f12[t], w_t = w[t], w_half = 0.5 * w_t;
         double tg = y * geo_inv_dy + geo_offset;
         tg = tg < 0.0 ? 0.0 : tg;
         tg = tg > geo_tmax ? geo_tmax : tg;
@@ -944,8 +1014,8 @@ static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *
         sincos_simd(dl, &sl, &cl); sincos_simd(dr, &sr, &cr);
         double xl = yaw_rate_v - sl / rl, xr = yaw_rate_v + sr / rr;
         double grav = w_half * roll_track;
-        double q_l = (-f11 * xi_y - f12 * xl) - w_half * (sl / cl) - grav;
-        double q_r = (-f11 * xi_y - f12 * xr) + w_half * (sr / cr) - grav;
+        double q_l = (-f11_t * xi_y - f12_t * xl) - w_half * (sl / cl) - grav;
+        double q_r = (-f11_t * xi_y - f12_t * xr) + w_half * (sr / cr) - grav;
         double tt = (y - rem_y0) * rem_inv_dy;
         tt = tt < 0.0 ? 0.0 : tt;
         tt = tt > rem_tmax ? rem_tmax : tt;
@@ -953,19 +1023,78 @@ static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *
         double A = rem_b[j * 4] + fj * rem_d[j * 4];
         double B = rem_b[j * 4 + 1] + fj * rem_d[j * 4 + 1];
         double h = A + h1 * y, g = B + g1 * y;
-        double total = -2.0 * f11 * xi_y - f12 * (2.0 * yaw_rate_v - h) - w * g - w * roll_track;
+        double total = -2.0 * f11_t * xi_y - f12_t * (2.0 * yaw_rate_v - h) - w_t * g - w_t * roll_track;
         double shift = 0.5 * (total - q_l - q_r);
         double corr = 0.5 * (lateral - total);
-        ql[t] = (q_l + shift) + corr;
-        qr[t] = (q_r + shift) + corr;
+        /* a lane without lateral contact keeps its 0 (a padding lane's inputs may be anything) */
+        uint64_t keep = mask[t] != 0.0;
+        ql[t] = zero_unless((q_l + shift) + corr, keep);
+        qr[t] = zero_unless((q_r + shift) + corr, keep);
     }
 }
 
-/* wheel_forces_cols for one run's own u, r and ci: the wheels' P (p) and Q (q), left then right */
+/* The wheel forces of wheelset k of car `car` for P columns at once (a lockstep batch's samples, or P = 1:
+ * one run): λ = D u − r from u, r: (c i, P), the columns innermost; ci_p: (5, P), the wheelset's contact
+ * inputs; into pq (4, P) as wheel_forces_lanes, every lane with the wheelset's constants. */
+static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *r, long P, long car, long k, double v,
+                              int has_contact, const double *ci_p, double *restrict pq) {
+    long ni = c0->ni, slot = car * c0->nw + k;
+    const double *d = c0->d_ii + car * c0->d_stride, *U = u + car * ni * P, *R = r + car * ni * P;
+    double lam[3 * P], f11[P], f12[P], w[P], mask[P];
+    for (long a = 0; a < 3; a++) {
+        const double *da = d + (3 * k + a) * ni;
+        double *la = lam + a * P;
+        for (long t = 0; t < P; t++) la[t] = 0.0;
+        for (long b = 0; b < ni; b++) {
+            double e = da[b]; const double *ub = U + b * P;
+            _Pragma("omp simd")
+            for (long t = 0; t < P; t++) la[t] += e * ub[t];
+        }
+        const double *ra = R + (3 * k + a) * P;
+        for (long t = 0; t < P; t++) la[t] -= ra[t];
+    }
+    /* the contact's numbers only with a contact (a context without one, the standalone FMU's, has none) */
+    double f11_s = 0.0, f12_s = 0.0, w_s = 0.0, mask_s = 0.0;
+    if (has_contact) { f11_s = c0->f11[slot]; f12_s = c0->f12[slot]; w_s = c0->static_load[slot]; mask_s = c0->mask[slot]; }
+    for (long t = 0; t < P; t++) {
+        f11[t] = f11_s; f12[t] = f12_s; w[t] = w_s; mask[t] = mask_s;
+    }
+    wheel_forces_lanes(c0, P, lam, ci_p, f11, f12, w, mask, v, has_contact, pq);
+}
+
+/* wheel_forces_cols for one run's own u, r and ci: the wheels' P (p) and Q (q), left then right (the
+ * standalone FMU's entry; the time loop takes the whole train at once, train_wheel_forces) */
+#if defined(__GNUC__)
+__attribute__((unused))
+#endif
 static void wheel_forces(const vbi_ctx *c, long car, long k, double v, int has_contact, double p[2], double q[2]) {
     double pq[4];
     wheel_forces_cols(c, c->u, c->r, 1, car, k, v, has_contact, c->ci + (car * c->nw + k) * 5, pq);
     p[0] = pq[0]; p[1] = pq[1]; q[0] = pq[2]; q[1] = pq[3];
+}
+
+/* The wheel forces of every wheelset of one run's train at once, the lanes its (c w) slots: one vectorised
+ * pass where one call per wheelset (P = 1) spent its time on the calls' fixed costs and scalar sin/cos.
+ * Into pq (4, c w) as wheel_forces_lanes; the padding slots' numbers are not meant to be read. */
+static void train_wheel_forces(const vbi_ctx *c, double v, int has_contact, double *restrict pq) {
+    long nc = c->nc, nw = c->nw, ni = c->ni, n = nc * nw;
+    double lam[3 * n], ci_p[5 * n], du[nc * ni];
+    /* D u of every car in blocks (the cars side by side against the one D of identical cars) */
+    if (c->d_stride == 0) cars_times(c, c->u, ni, ni, c->d_ii, ni, ni, du, ni, 0);
+    else
+        for (long car = 0; car < nc; car++)
+            dots(c->u + car * ni, ni, 1, c->d_ii + car * c->d_stride, ni, ni, ni, du + car * ni, 0, 1, 0);
+    for (long slot = 0; slot < n; slot++) {
+        long row = (slot / nw) * ni + 3 * (slot % nw); /* the wheelset's first interface row */
+        for (long a = 0; a < 3; a++) lam[a * n + slot] = du[row + a] - c->r[row + a];
+        for (long m = 0; m < 5; m++) ci_p[m * n + slot] = c->ci[slot * 5 + m];
+    }
+    if (has_contact) wheel_forces_lanes(c, n, lam, ci_p, c->f11, c->f12, c->static_load, c->mask, v, 1, pq);
+    else { /* the contact's numbers only with a contact (a context without one, the standalone FMU's, has none) */
+        double zero[n];
+        for (long t = 0; t < n; t++) zero[t] = 0.0;
+        wheel_forces_lanes(c, n, lam, ci_p, zero, zero, zero, zero, v, 0, pq);
+    }
 }
 
 /* The peaks (c->peaks, in vbi_core.step_state PEAKS' order) of station s: vertical displacement v and
@@ -1022,6 +1151,9 @@ static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed
     dots(qb, ab - qb, 2, c->station_lateral, nb, ns, nb, sl, ns, 1, 0);
     for (long s = 0; s < ns; s++) fold_station(c, s, sv[s], sv[ns + s], sl[s], sl[ns + s]);
     double v = speed > speed_floor ? speed : speed_floor;
+    long nslot = nc * nw;
+    double pq[4 * nslot];
+    train_wheel_forces(c, v, has_contact, pq);
     for (long car = 0; car < nc; car++) {
         const double *acc = c->state + 2 * ntot + car * nf;
         long sy = c->carbody_slot[2 * car], sz = c->carbody_slot[2 * car + 1];
@@ -1029,8 +1161,7 @@ static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed
         for (long k = 0; k < nw; k++) {
             long slot = car * nw + k;
             if (c->ws_valid[slot] == 0.0) continue;
-            double p[2], q[2];
-            wheel_forces(c, car, k, v, has_contact, p, q);
+            double p[2] = {pq[slot], pq[nslot + slot]}, q[2] = {pq[2 * nslot + slot], pq[3 * nslot + slot]};
             fold_wheelset(c, car, slot, p, q, has_contact);
         }
     }
