@@ -315,7 +315,7 @@ static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     double t = x * c->track_scale + c->track_offset;
     if (t < 0.0) t = 0.0;
     if (t < (double)(c->track_n + 1)) gather_rows(c->track_base, 9, t, g);
-    else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof g); /* past the end: its last row, as gather */
+    else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof g); /* past the end: its last row (the numpy step clamps so) */
     for (long comp = 0; comp < 3; comp++) {
         double *dst = c->track + (k * 3 + comp) * 3;
         double g0 = g[comp * 3], g1 = g[comp * 3 + 1], g2 = g[comp * 3 + 2];

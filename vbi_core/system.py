@@ -357,6 +357,11 @@ def condense(
     rhs_matrix = bmat.copy()
     rhs_matrix[:, :, :n_f] = -stiff[:, :, :n_f]
     rhs_solve = np.concatenate([a_ff_inv, -j_if], axis=1)
+    # a padded coordinate's row of W is zero: its q_f is taken back out (T 1, B' −1), exactly (x − x = 0)
+    for c, f in zip(*np.nonzero(pad)):
+        rhs_matrix[c, f, :] = 0.0
+        rhs_matrix[c, f, f] = -1.0
+        rhs_solve[c, f, f] = 1.0
     return CondensedSystem(dt_s, speed_ref_m_s, nm, w_matrix, w_const, g_fi, d_ii,
                            nm.bridge_diag(omega, zeta), nm.bridge_history(omega, zeta),
                            nm.update_matrix, nm.update_gain, k0, c0, rhs_matrix, rhs_solve)

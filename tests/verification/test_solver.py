@@ -166,3 +166,33 @@ def test_halving_dt_changes_train_simple_span_peaks_by_under_1_percent():
     a, b = peaks(coarse), peaks(fine)
     worst = max(abs(a[k] - b[k]) / abs(b[k]) for k in a)
     assert worst < 0.01, {k: (a[k], b[k]) for k in a if abs(a[k] - b[k]) / abs(b[k]) >= 0.01}
+
+
+def test_the_condensed_systems_factors_give_w_itself():
+    # the kernel's car products use W's factors, W w = [q_f; 0] + T (B' w) (B' with −K on the free coordinates'
+    # displacement columns): the identity holds for every car (a mixed train's padded coordinates included, whose
+    # row of W is zero whatever their q) and speed of the contact's linearisation, to round-off, on input vectors
+    # at the scale of a real step (q ~ 0.4 m, forces ~1e5 N)
+    from vbi_core.model import prepare
+    from vbi_core.vehicle_library import two_axle_sprung_mass
+
+    mixed = make_train([car_23dof(), two_axle_sprung_mass(3.0e4, 1.0e6, 2.0e6, 5.0e4, 8.0, name="wagon"),
+                        car_23dof({"k2z": 2.0e5}, name="stiff-car")])
+    for scenario, train in (("train-simple-span", None), ("train-simple-span", mixed)):
+        st = prepare(load_scenario(scenario).with_overrides(duration_s=0.1), train=train).stepper
+        for speed in (st.speed_m_s, 0.6 * st.speed_m_s):
+            sys_ = st._condensed(st.dt_s, speed)  # a second speed: the contact's linearisation differs
+            w_mat, b, t = sys_.w_matrix, sys_.rhs_matrix, sys_.rhs_solve
+            n_f = t.shape[2]
+            rng = np.random.default_rng(3)
+            scale = np.abs(w_mat).max(axis=1)  # per input column, the largest coefficient on it
+            w = rng.standard_normal((w_mat.shape[0], w_mat.shape[2])) / np.where(scale > 0, scale, 1.0)
+            w[:, :n_f] = 0.4 * rng.standard_normal((w_mat.shape[0], n_f))
+            direct = np.einsum("cij,cj->ci", w_mat, w)
+            y = np.einsum("cij,cj->ci", b, w)
+            factored = np.einsum("cif,cf->ci", t, y[:, :n_f])
+            factored[:, :n_f] += w[:, :n_f]
+            factored[:, n_f:] += y[:, n_f:]
+            for c in range(w_mat.shape[0]):
+                ref = np.abs(direct[c]).max()
+                assert np.abs(factored[c] - direct[c]).max() <= 1e-11 * ref, (scenario, speed, c)
