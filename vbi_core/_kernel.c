@@ -585,35 +585,49 @@ static void mm8d(long m, const long *il, long kn, const long *kl, const double *
 static void mm4d(long m, const long *il, long kn, const long *kl, const double *A, long ars, long acs, const double *B,
                  long ldb, double *C, long ldc, long width);
 
-/* outv = W w + w_const for identical cars (one B and T for all) as [q_f; 0] + T (B' w) + w_const, as the lockstep batch forms
- * it with the cars in place of the samples: w transposed to (nin, pw) so that each of B's few entries multiplies a
- * panel of cars in registers, then the dense T on the free rows — a fifth of the multiply–adds of W itself */
+/* Rows 0..k of n cars' vectors (X[car ldx + j]) as a panel of pw lanes, xt[j pw + lane], the lanes past n zero.
+ * A full panel column by column: each row of xt one contiguous store (car by car, every entry was a store of its
+ * own, and the stores were what the transposition waited on: half its time, measured). */
+static void cars_panel(const double *X, long ldx, long k, long n, long pw, double *restrict xt) {
+    if (n == pw) {
+        for (long j = 0; j < k; j++)
+            for (long t = 0; t < pw; t++) xt[j * pw + t] = X[t * ldx + j];
+        return;
+    }
+    for (long t = 0; t < pw; t++)
+        if (t < n) for (long j = 0; j < k; j++) xt[j * pw + t] = X[t * ldx + j];
+        else for (long j = 0; j < k; j++) xt[j * pw + t] = 0.0;
+}
+
+/* The factored car product of one car's matrices for a panel of `width` lanes (pw, 4 or 8, at a time):
+ * O[a][lane] = K(a, lane) + (a < f ? X[a][lane] : Y[a][lane]) + Σ_j T[a][j] Y[j][lane], Y = B' X, that is
+ * W X + w_const = [q_f; 0] + T (B' X) + w_const (vbi_core.system.CondensedSystem).  The lanes are a lockstep
+ * batch's samples of one car (K the car's w_const for all) or one run's identical cars (K each car's);
+ * K(a, lane) = k[a + lane k_lane] for the first nk lanes, 0 for the padding.  X (nin, ldx), Y and O (f + i, ldx). */
+static void factored_panel(const vbi_ctx *c, const long *ptr, const double *T, const double *X, const double *k,
+                           long k_lane, long nk, double *Y, double *O, long ldx, long width, long pw) {
+    long nf = c->nf, rows = nf + c->ni;
+    for (long j0 = 0; j0 < width; j0 += pw) {
+        if (pw == 8) sparse_rows(ptr, rows, c->cp_col, c->cp_val, X + j0, ldx, Y + j0, ldx, 8);
+        else sparse_rows(ptr, rows, c->cp_col, c->cp_val, X + j0, ldx, Y + j0, ldx, 4);
+    }
+    for (long a = 0; a < rows; a++)
+        for (long t = 0; t < width; t++)
+            O[a * ldx + t] = (t < nk ? k[a + t * k_lane] : 0.0) + (a < nf ? X[a * ldx + t] : Y[a * ldx + t]);
+    (pw == 8 ? mm8d : mm4d)(rows, 0, nf, 0, T, nf, 1, Y, ldx, O, ldx, width);
+}
+
+/* outv = W w + w_const for identical cars (one B and T for all) as the lockstep batch forms it, with the cars in
+ * place of the samples: w transposed into panels of pw cars, each of B's few entries multiplying a panel in
+ * registers — a fifth of the multiply–adds of W itself */
 static void factored_car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
-    long nc = c->nc, nf = c->nf, rows = nf + c->ni, nin = c->nin, pw = nc > 4 ? 8 : 4;
+    long nc = c->nc, rows = c->nf + c->ni, nin = c->nin, pw = nc > 4 ? 8 : 4;
     double wt[nin * pw], y[rows * pw], o[rows * pw];
     for (long car0 = 0; car0 < nc; car0 += pw) {
         long n = nc - car0 < pw ? nc - car0 : pw;
-        if (n == pw) {
-            /* a full panel column by column: each row of wt one contiguous store (car by car, every entry was a
-             * store of its own, and the stores were what the transposition waited on: half its time, measured) */
-            const double *w0 = wv + car0 * nin;
-            for (long col = 0; col < nin; col++) {
-                double *d = wt + col * pw;
-                for (long j = 0; j < pw; j++) d[j] = w0[j * nin + col];
-            }
-        } else
-            for (long j = 0; j < pw; j++) {
-                const double *w = wv + (car0 + j) * nin;
-                if (j < n) for (long col = 0; col < nin; col++) wt[col * pw + j] = w[col];
-                else for (long col = 0; col < nin; col++) wt[col * pw + j] = 0.0;
-            }
-        if (pw == 8) sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 8, y, 8, 8);
-        else sparse_rows(c->cp_ptr, rows, c->cp_col, c->cp_val, wt, 4, y, 4, 4);
-        /* W w = [q_f; 0] + T (B' w): q_f is w's first nf entries (wt's first rows) */
-        for (long a = 0; a < rows; a++)
-            for (long j = 0; j < pw; j++)
-                o[a * pw + j] = (j < n ? c->w_const[(car0 + j) * c->wc_stride + a] : 0.0) + (a < nf ? wt[a * pw + j] : y[a * pw + j]);
-        (pw == 8 ? mm8d : mm4d)(rows, 0, nf, 0, c->t_solve, nf, 1, y, pw, o, pw, pw);
+        cars_panel(wv + car0 * nin, nin, nin, n, pw, wt);
+        factored_panel(c, c->cp_ptr, c->t_solve, wt, c->w_const + car0 * c->wc_stride, c->wc_stride, n, y, o, pw, pw,
+                       pw);
         for (long j = 0; j < n; j++)
             for (long a = 0; a < rows; a++) outv[(car0 + j) * rows + a] = o[a * pw + j];
     }
@@ -632,8 +646,7 @@ static void cars_times(const vbi_ctx *c, const double *X, long ldx, long k, cons
         long n = nc - car0 < pw ? nc - car0 : pw;
         const double *x0 = X + car0 * ldx;
         double *y0 = Y + car0 * ldy;
-        for (long j = 0; j < k; j++)
-            for (long t = 0; t < pw; t++) xt[j * pw + t] = t < n ? x0[t * ldx + j] : 0.0;
+        cars_panel(x0, ldx, k, n, pw, xt);
         for (long a = 0; a < m; a++)
             for (long t = 0; t < pw; t++) o[a * pw + t] = accumulate && t < n ? y0[t * ldy + a] : 0.0;
         (pw == 8 ? mm8d : mm4d)(m, 0, k, 0, M, ldm, 1, xt, pw, o, pw, pw);
@@ -1476,24 +1489,12 @@ static inline void sparse_rows(const long *ptr, long nrows, const long *col, con
     }
 }
 
-/* O = W · WV + w_const car by car as [q_f; 0] + T (B' WV) + w_const (vbi_core.system.CondensedSystem): B's few
- * entries (sparse_rows) then the dense T on the free rows — about a fifth of the multiply–adds of W itself.
- * WT: (c, nin, P). */
+/* O = W · WV + w_const car by car (factored_panel, the samples as lanes; WT: (c, nin, P)) */
 static void factored_car_products(const vbi_ctx *c, const batch_work *bw) {
-    long nf = c->nf, rows = nf + c->ni, nin = c->nin, P = bw->P;
-    for (long car = 0; car < c->nc; car++) {
-        const long *ptr = c->cp_ptr + car * c->cp_stride;
-        const double *x = bw->WT + car * nin * P, *k = c->w_const + car * c->wc_stride;
-        double *o = bw->O + car * rows * P;
-        for (long j0 = 0; j0 < P; j0 += bw->pw) {
-            if (bw->pw == 8) sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 8);
-            else sparse_rows(ptr, rows, c->cp_col, c->cp_val, x + j0, P, bw->Y + j0, P, 4);
-        }
-        /* W w = [q_f; 0] + T (B' w): q_f is the first nf rows of the car's WT */
-        for (long a = 0; a < rows; a++)
-            for (long t = 0; t < P; t++) o[a * P + t] = k[a] + (a < nf ? x[a * P + t] : bw->Y[a * P + t]);
-        bmm(bw, rows, 0, nf, 0, c->t_solve + car * c->t_stride, nf, 1, bw->Y, P, o, P, P);
-    }
+    long rows = c->nf + c->ni, nin = c->nin, P = bw->P;
+    for (long car = 0; car < c->nc; car++)
+        factored_panel(c, c->cp_ptr + car * c->cp_stride, c->t_solve + car * c->t_stride, bw->WT + car * nin * P,
+                       c->w_const + car * c->wc_stride, 0, P, bw->Y, bw->O + car * rows * P, P, P, bw->pw);
 }
 
 /* R = the interface rows of O */
