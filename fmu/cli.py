@@ -28,9 +28,6 @@ def run_cli(args) -> int:
     except FmuBuildError:
         raise
     except OSError as exc:
-        interrupt = _interrupt_behind(exc)
-        if interrupt is not None:  # a clean-up the interrupt broke (a file closed under it): still the interrupt
-            raise interrupt from None
         raise FmuBuildError(f"cannot write {args.out}: {exc}") from None
     size_kib = Path(path).stat().st_size / 1024
     kind = "standalone (native code, no Python needed) " if standalone else ""
@@ -38,15 +35,3 @@ def run_cli(args) -> int:
           f"irregularity_*_m, see docs/fmu.md")
     return 0
 
-
-def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
-    """The KeyboardInterrupt (SIGINT, or SIGTERM as vbi raises it) that ``exc`` was raised while handling:
-    an error in a clean-up that ran because the build was interrupted would otherwise stand for it."""
-    seen: set[int] = set()
-    cause = exc.__context__
-    while cause is not None and id(cause) not in seen:
-        if isinstance(cause, KeyboardInterrupt):
-            return cause
-        seen.add(id(cause))
-        cause = cause.__context__
-    return None

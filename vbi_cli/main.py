@@ -127,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "compare":
             return _optional("vbi_cli.compare", "the model comparison", args)
     except VbiError as exc:
+        interrupt = _interrupt_behind(exc)
+        if interrupt is not None:
+            return _interrupted(interrupt)
         print(f"vbi: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError:
@@ -137,12 +140,30 @@ def main(argv: list[str] | None = None) -> int:
         print("vbi: error: an input is nested too deeply", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        from .outputs import Terminated
-
-        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
-        print(f"vbi: {what}; no partial output was left", file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
+        return _interrupted(exc)
     return 1
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    from .outputs import Terminated
+
+    what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+    print(f"vbi: {what}; no partial output was left", file=sys.stderr)
+    return 143 if isinstance(exc, Terminated) else 130
+
+
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt (SIGINT, or SIGTERM as vbi raises it) that an error was raised while handling: a
+    clean-up the interrupt broke (a file closed under a ``with``'s exit: EBADF, reported as "cannot write")
+    must end as the interrupt, not as a problem the user could fix."""
+    seen: set[int] = set()
+    cause = exc.__context__
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__context__
+    return None
 
 
 def _optional(module: str, what: str, args) -> int:

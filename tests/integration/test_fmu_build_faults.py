@@ -73,13 +73,14 @@ def test_faults_leave_the_previous_or_the_new_complete_fmu(tmp_path, python, rep
     assert outcomes["previous"] >= 5 and outcomes["new"] >= 3, outcomes
 
 
-def test_an_interrupt_that_breaks_a_clean_up_is_still_an_interrupt(monkeypatch, tmp_path):
-    # a build interrupted inside a `with` whose exit then fails (a file closed under it: EBADF) must end as an
-    # interrupt (exit 130, "no partial output"), not as "cannot write" (exit 2, a problem the user could fix)
-    import argparse
+def test_an_interrupt_that_breaks_a_clean_up_is_still_an_interrupt(monkeypatch, tmp_path, capsys):
+    # a build interrupted inside a `with` whose exit then fails (a file closed under it: EBADF, seen once in this
+    # test's neighbour above) must end as an interrupt (exit 130, "no partial output"), not as "cannot write"
+    # (exit 2, a problem the user could fix); the same error without an interrupt behind it stays the user's
     import errno
 
     from fmu import cli
+    from vbi_cli.main import main
 
     def interrupted_build(*args, **kwargs):
         try:
@@ -87,15 +88,13 @@ def test_an_interrupt_that_breaks_a_clean_up_is_still_an_interrupt(monkeypatch, 
         except KeyboardInterrupt:
             raise OSError(errno.EBADF, "Bad file descriptor") from None
 
-    monkeypatch.setattr(cli, "build_bridge_fmu", interrupted_build)
-    args = argparse.Namespace(fmu_command="build", scenario="train-simple-span", out=str(tmp_path / "m.fmu"),
-                              fmi_version="2", standalone=False, allow_outside_files=False)
-    with pytest.raises(KeyboardInterrupt):
-        cli.run_cli(args)
-
-    def failing_build(*args, **kwargs):  # the same error without an interrupt behind it stays the user's
+    def failing_build(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
+    argv = ["fmu", "build", "train-simple-span", "--out", str(tmp_path / "m.fmu")]
+    monkeypatch.setattr(cli, "build_bridge_fmu", interrupted_build)
+    assert main(argv) == 130
+    assert "interrupted" in capsys.readouterr().err
     monkeypatch.setattr(cli, "build_bridge_fmu", failing_build)
-    with pytest.raises(cli.FmuBuildError, match="cannot write"):
-        cli.run_cli(args)
+    assert main(argv) == 2
+    assert "cannot write" in capsys.readouterr().err
