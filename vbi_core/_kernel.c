@@ -86,13 +86,16 @@ typedef struct {
     long t_stride;
 } vbi_ctx;
 
-/* Copy the current step into row k of the recorder's block. */
+/* Copy the current step into row k of the recorder's block: the state's q and a rows (no response
+ * reads the velocities: step_state's record_rows), and the wheel–rail forces' inputs u, r, ci where
+ * the recorder takes them (NULL: its sinks read no wheel force). */
 void vbi_capture(vbi_ctx *c, long k) {
     long ntot = c->nc * c->nf + c->nb, nrow = c->nc * c->ni;
-    memcpy(c->rec_state + k * 3 * ntot, c->state, sizeof(double) * 3 * ntot);
-    memcpy(c->rec_u + k * nrow, c->u, sizeof(double) * nrow);
-    memcpy(c->rec_r + k * nrow, c->r, sizeof(double) * nrow);
-    memcpy(c->rec_ci + k * c->nc * c->nw * 5, c->ci, sizeof(double) * c->nc * c->nw * 5);
+    memcpy(c->rec_state + k * 2 * ntot, c->state, sizeof(double) * ntot);
+    memcpy(c->rec_state + k * 2 * ntot + ntot, c->state + 2 * ntot, sizeof(double) * ntot);
+    if (c->rec_u) memcpy(c->rec_u + k * nrow, c->u, sizeof(double) * nrow);
+    if (c->rec_r) memcpy(c->rec_r + k * nrow, c->r, sizeof(double) * nrow);
+    if (c->rec_ci) memcpy(c->rec_ci + k * c->nc * c->nw * 5, c->ci, sizeof(double) * c->nc * c->nw * 5);
 }
 
 #define AT2(a, n1, i, j) ((a)[(i) * (n1) + (j)])
@@ -1590,6 +1593,26 @@ static void panel_store(vbi_ctx *c, const batch_work *bw, long j) {
     for (long a = 0; a < nrow; a++) { c->u[a] = bw->U[a * P + j]; c->r[a] = bw->R[a * P + j]; }
 }
 
+/* Row k of the recorder blocks of the live samples straight from the panels: what vbi_capture copies
+ * after panel_store (the state's q and a rows, u, r), and each sample's own ci */
+static void batch_capture(vbi_ctx **cs, const long *live, long L, const batch_work *bw, long k) {
+    long P = bw->P, ntot = bw->ntot, nrow = cs[live[0]]->nc * cs[live[0]]->ni;
+    for (long i = 0; i < ntot; i++) {
+        const double *q = bw->SP + i * 3 * P, *a = q + 2 * P;
+        for (long j = 0; j < L; j++) {
+            double *dst = cs[live[j]]->rec_state + k * 2 * ntot + i;
+            dst[0] = q[j];
+            dst[ntot] = a[j];
+        }
+    }
+    for (long j = 0; j < L; j++) {
+        vbi_ctx *c = cs[live[j]];
+        if (c->rec_u) for (long a = 0; a < nrow; a++) c->rec_u[k * nrow + a] = bw->U[a * P + j];
+        if (c->rec_r) for (long a = 0; a < nrow; a++) c->rec_r[k * nrow + a] = bw->R[a * P + j];
+        if (c->rec_ci) memcpy(c->rec_ci + k * c->nc * c->nw * 5, c->ci, sizeof(double) * c->nc * c->nw * 5);
+    }
+}
+
 /* codes_step[j] = 1 where sample j diverged: as vbi_solve, the largest |q_f| (any NaN counts) and a
  * finite bridge, every sample at once */
 static void batch_diverged(const batch_work *bw, long L, long nvf, long nb, double divergence_limit, int *codes_step) {
@@ -1934,13 +1957,15 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             if (cstep[j]) continue;
             /* a sample's own buffers are written only where they are read: here, after a failure (the panels
              * are laid out anew for the samples left) and at the end of the call */
-            int store = !peaks_shared || capture || any_failed;
+            int store = !peaks_shared || any_failed;
             if (store) panel_store(c, &bw, j);
             if (!peaks_shared) peaks_update(c, v, has_contact, speed_floor);
-            if (capture) {
-                c->rec_time[row] = time + dt; c->rec_position[row] = pos; c->rec_speed[row] = v;
-                vbi_capture(c, row);
-            }
+            if (capture) { c->rec_time[row] = time + dt; c->rec_position[row] = pos; c->rec_speed[row] = v; }
+        }
+        if (capture && L > 0) {
+            if (any_failed) { /* the failed samples keep their state before the step: only the others' rows */
+                for (long j = 0; j < L; j++) if (!cstep[j]) vbi_capture(cs[live[j]], row);
+            } else batch_capture(cs, live, L, &bw, row);
         }
         if (any_failed) loaded = 0;
         time += dt; position = pos; speed = v;

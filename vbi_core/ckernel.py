@@ -408,9 +408,15 @@ class KernelBinding:
 
     def bind_recorder(self, rows) -> None:
         """Point the kernel's capture at a recorder block: ``rows.<name>`` for every
-        recorded field (leading axis the block's rows) becomes ``rec_<name>``."""
+        recorded field (leading axis the block's rows) becomes ``rec_<name>``; a field the
+        rows do not capture (None: the wheel group) becomes NULL, which the capture skips."""
         for f in RECORDED:
-            self._set(f"rec_{f.name}", getattr(rows, f.name))
+            arr = getattr(rows, f.name)
+            if arr is None:
+                self.keep.pop(f"rec_{f.name}", None)
+                setattr(self.ctx, f"rec_{f.name}", None)
+            else:
+                self._set(f"rec_{f.name}", arr)
         for name, arr in (("rec_time", rows.t), ("rec_position", rows.pos), ("rec_speed", rows.v)):
             self._set(name, arr)
 

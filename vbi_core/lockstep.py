@@ -162,7 +162,7 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
     its :class:`~vbi_core.runner.RunResult` or the :class:`SimulationError` it failed with."""
     from .assessment import assessment_sink
     from .runner import BLOCK_STEPS, RunResult, _emit, speeds_at
-    from .sinks import MemorySink, PeakTracker, summary_dict
+    from .sinks import MemorySink, PeakTracker, reads_wheel_forces, summary_dict
 
     batch = LockstepBatch([p.stepper for p in preps])
     n = len(preps)
@@ -177,6 +177,8 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
         for sink in (peaks[s], *full[s], *outputs[s]):
             sink.open(p.meta)
     capture_every = 1 if any(full) else every
+    for s, p in enumerate(preps):  # the wheel–rail inputs copied every captured step only where a sink reads them
+        p.stepper.recorder.capture_wheels(reads_wheel_forces([*full[s], *outputs[s]]))
     phases = [0] * n
 
     def on_block(s: int, block) -> None:
@@ -204,6 +206,7 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
             block = p.stepper.recorder.flush()
             if block is not None:
                 on_block(s, block)
+            p.stepper.recorder.capture_wheels(True)  # the recorder's default for whoever steps it next
             peaks[s].merge(p.stepper.peaks())
         for sink in (*outputs[s], *full[s], peaks[s]):
             sink.close(ok)

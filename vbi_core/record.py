@@ -77,33 +77,42 @@ class SampleBlock:
 
 class _Rows:
     """Captured steps awaiting their responses: time, position, speed and one array per
-    recorded step buffer (:data:`vbi_core.step_state.RECORDED`), leading axis the row."""
+    recorded step buffer (:data:`vbi_core.step_state.RECORDED`; its ``record_rows`` only),
+    leading axis the row.  ``wheels``: whether the wheel–rail forces' inputs (the fields of
+    record group "wheels") are captured too; without them the rows hold None there."""
 
-    def __init__(self, n: int, dims):
+    def __init__(self, n: int, dims, wheels: bool = True):
         self.n = 0
         self.system = None  # the condensed matrices the rows were stepped with
         self._dims = dims
+        self.wheels = wheels
         self._allocate(n)
 
     def _allocate(self, n: int) -> None:
         self.t, self.pos, self.v = np.empty(n), np.empty(n), np.empty(n)
         for f in RECORDED:
-            setattr(self, f.name, np.empty((n, *StepState.shape_of(f, self._dims))))
+            kept = self.wheels or f.record_group != "wheels"
+            setattr(self, f.name, np.empty((n, *StepState.recorded_shape(f, self._dims))) if kept else None)
 
     def hand_over(self) -> dict:
         """The captured rows' arrays (views of the first n rows), for a block to own: the rows
         take new arrays (rebind the kernel's capture to them), so the block needs no copy."""
         n = self.n
-        out = {name: getattr(self, name)[:n] for name in ("t", "pos", "v", *(f.name for f in RECORDED if f.name != "state"))}
-        # no response reads the velocities: the displacements and accelerations only
-        out["state_qa"] = self.state[:n, ::2]
+        out = {name: getattr(self, name)[:n] for name in ("t", "pos", "v", *self.captured())}
         self._allocate(len(self.t))
         return out
+
+    def captured(self) -> tuple[str, ...]:
+        """The recorded fields these rows capture."""
+        return tuple(f.name for f in RECORDED if getattr(self, f.name) is not None)
 
     def copy_from(self, k: int, st) -> None:
         self.t[k], self.pos[k], self.v[k] = st.time_s, st.position_m, st.speed_m_s
         for f in RECORDED:
-            getattr(self, f.name)[k] = getattr(st.buffers, f.name)
+            dst = getattr(self, f.name)
+            if dst is not None:
+                src = getattr(st.buffers, f.name)
+                dst[k] = src if f.record_rows is None else src[list(f.record_rows)]
 
 
 def station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
@@ -148,6 +157,30 @@ class Recorder:
         self.carbody_slots = carbody_slots(lay)
         self._rows = _Rows(block_steps, stepper.dims)
         self._capture_c = stepper.kernel_capture(self._rows) if block_steps > 1 else None
+
+    @property
+    def wheels(self) -> bool:
+        """Whether the blocks carry the wheel–rail forces (:data:`WHEEL_FIELDS`)."""
+        return self._rows.wheels
+
+    @property
+    def pending(self) -> int:
+        """Captured rows not yet handed out in a block."""
+        return self._rows.n
+
+    def capture_wheels(self, on: bool) -> None:
+        """Capture the wheel–rail forces' inputs (the default) or not: a run whose sinks read
+        none of :data:`WHEEL_FIELDS` (a campaign's assessment) saves their copy every step.
+        Set between blocks (no rows waiting)."""
+        rows = self._rows
+        if rows.wheels == bool(on):
+            return
+        if rows.n:
+            raise RuntimeError("the recorder has rows waiting: flush it first")
+        rows.wheels = bool(on)
+        rows._allocate(len(rows.t))
+        if self._capture_c is not None:
+            self._capture_c = self.st.kernel_capture(rows)
 
     def capture(self) -> SampleBlock | None:
         """Store the stepper's current step; returns a block when one is full."""
@@ -219,38 +252,35 @@ class Recorder:
         one.n = 1
         return SampleBlock(_LazyFields(self, one.hand_over(), one.system)).row(0)
 
-    def _base(self, d: dict, sys_) -> dict:
-        """Everything but the wheel forces: time, position, the deck, the car bodies, the modes."""
+    def _base(self, d: dict, sys_, key: str) -> dict:
+        """The field ``key`` of everything but the wheel forces (with those made from the same
+        products): time, position, the deck, the car bodies, the modes.  Each on its own, so
+        that a sink that reads a few fields at full rate pays for those only."""
         lay = self.st.layout
-        n_c = lay.n_cars
-        state = d["state_qa"]  # [q; a] of the recorded state (see _Rows.hand_over)
-        n_t = state.shape[0]
-        n_vf = n_c * lay.n_free
-        zb = state[:, :, n_vf:]
-        zf = state[:, :, :n_vf].reshape(n_t, 2, n_c, lay.n_free).transpose(0, 2, 1, 3)
-        q_b, a_b = zb[:, 0], zb[:, 1]
+        state = d["state"]  # [q; a] of the recorded state (its record_rows)
+        n_vf = lay.n_cars * lay.n_free
+        if key in ("time_s", "position_m", "speed_m_s"):
+            return {"time_s": d["t"], "position_m": d["pos"], "speed_m_s": d["v"]}
+        if key == "wheelset_position_m":
+            x = d["pos"][:, None, None] + lay.wheelset_offsets_m[None]
+            return {key: np.where(lay.wheelset_valid[None], x, np.nan)}
+        if key == "modal_displacement":
+            return {key: state[:, 0, n_vf:].copy()}
+        if key.startswith("station_"):
+            row = 1 if key.endswith("accel_m_s2") else 0
+            shapes = self.station_lateral if "_lateral_" in key else self.station_vertical
+            return {key: state[:, row, n_vf:] @ shapes.T}
+        # the car bodies: displacements (row 0) or both accelerations (row 1)
+        n_t, n_c = state.shape[0], lay.n_cars
         slots = self.carbody_slots
-        disp = np.full((n_t, n_c, 5), np.nan)
-        acc = np.full((n_t, n_c, 5), np.nan)
         cars, coords = np.nonzero(slots >= 0)
-        disp[:, cars, coords] = zf[:, cars, 0, slots[cars, coords]]
-        acc[:, cars, coords] = zf[:, cars, 1, slots[cars, coords]]
-        pos = d["pos"]
-        x = pos[:, None, None] + lay.wheelset_offsets_m[None]
-        return {
-            "time_s": d["t"],
-            "position_m": pos,
-            "speed_m_s": d["v"],
-            "station_vertical_m": q_b @ self.station_vertical.T,
-            "station_lateral_m": q_b @ self.station_lateral.T,
-            "station_vertical_accel_m_s2": a_b @ self.station_vertical.T,
-            "station_lateral_accel_m_s2": a_b @ self.station_lateral.T,
-            "carbody_lateral_accel_m_s2": acc[..., 0],
-            "carbody_vertical_accel_m_s2": acc[..., 1],
-            "carbody_displacement": disp,
-            "wheelset_position_m": np.where(lay.wheelset_valid[None], x, np.nan),
-            "modal_displacement": q_b.copy(),
-        }
+        row = 0 if key == "carbody_displacement" else 1
+        zf = state[:, row, :n_vf].reshape(n_t, n_c, lay.n_free)
+        out = np.full((n_t, n_c, 5), np.nan)
+        out[:, cars, coords] = zf[:, cars, slots[cars, coords]]
+        if row == 0:
+            return {key: out}
+        return {"carbody_lateral_accel_m_s2": out[..., 0], "carbody_vertical_accel_m_s2": out[..., 1]}
 
     def _wheels(self, d: dict, sys_) -> dict:
         """The wheel–rail forces and the wheelsets' lateral shift: the costly part."""
@@ -299,6 +329,7 @@ class Recorder:
 
 #: the fields that need the contact evaluation (the costly part of a block's responses)
 WHEEL_FIELDS = ("wheel_vertical_N", "wheel_lateral_N", "wheelset_relative_lateral_m")
+_BASE_FIELDS = tuple(f for f in SAMPLE_FIELDS if f not in WHEEL_FIELDS)
 
 
 class _LazyFields(Mapping):
@@ -314,18 +345,24 @@ class _LazyFields(Mapping):
         out = self._out
         if key not in out:
             if key in WHEEL_FIELDS:
+                if self._in.get("u") is None:
+                    raise KeyError(f"{key}: this recorder did not capture the wheel–rail forces "
+                                   "(Recorder.capture_wheels(False))")
                 out.update(self._rec._wheels(self._in, self._sys))
             elif key in _SAMPLE_FIELD_SET:
-                out.update(self._rec._base(self._in, self._sys))
+                out.update(self._rec._base(self._in, self._sys, key))
             else:
                 raise KeyError(key)
         return out[key]
 
+    def _names(self) -> tuple[str, ...]:
+        return SAMPLE_FIELDS if self._in.get("u") is not None else _BASE_FIELDS
+
     def __iter__(self):
-        return iter(SAMPLE_FIELDS)
+        return iter(self._names())
 
     def __len__(self) -> int:
-        return len(SAMPLE_FIELDS)
+        return len(self._names())
 
     def n_rows(self) -> int:
         return len(self._in["t"])

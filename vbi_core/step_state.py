@@ -54,7 +54,12 @@ class Field:
     doc: str
     dtype: str = "float64"  # or "long" (C long, the kernel's pivots)
     evolves: bool = True  # saved and restored with the state
-    recorded: bool = False  # copied into the recorder's block every step
+    recorded: bool = False  # copied into the recorder's block every captured step
+    # the recorder's group: "base" (the deck, the car bodies, the modes) or "wheels" (the wheel–rail
+    # forces' inputs, captured only where a sink reads those forces: see record.WHEEL_FIELDS)
+    record_group: str = "base"
+    # the rows of the leading axis the recorder keeps (None: the whole field)
+    record_rows: tuple | None = None
 
     def numpy_dtype(self):
         if self.dtype == "long":
@@ -65,18 +70,21 @@ class Field:
 
 
 FIELDS: tuple[Field, ...] = (
+    # no response reads the velocities: the recorder keeps [q; a]
     Field("state", (3, "n_state"), "[q; v; a]: every car's free coordinates (car after car), then the modal "
-          "coordinates", recorded=True),
+          "coordinates", recorded=True, record_rows=(0, 2)),
     Field("z", ("n_cars", "n_wheelsets", 4), "contact remainder of the last evaluation per wheelset: force, yaw "
           "moment, wheelset roll, roll rate (vbi_core.system Z_*)"),
     Field("phi", ("n_cars * n_interface", "n_modes"), "interface mode shapes (z, roll, y per wheelset) at the wheel "
           "positions of the last step"),
     Field("track", ("n_cars * n_interface", 3), "track offset at each interface: value, rate, acceleration (the "
           "irregularity and the convective terms)"),
-    Field("u", ("n_cars", "n_interface"), "bridge displacement at each interface after the step", recorded=True),
-    Field("r", ("n_cars", "n_interface"), "condensed interface load of each car after the step", recorded=True),
+    Field("u", ("n_cars", "n_interface"), "bridge displacement at each interface after the step", recorded=True,
+          record_group="wheels"),
+    Field("r", ("n_cars", "n_interface"), "condensed interface load of each car after the step", recorded=True,
+          record_group="wheels"),
     Field("ci", ("n_cars", "n_wheelsets", 5), "contact inputs per wheelset: y_r, yaw, y_r rate, yaw rate, track "
-          "roll", recorded=True),
+          "roll", recorded=True, record_group="wheels"),
     Field("s_inv", ("n_modes", "n_modes"), "S⁻¹, the inverse of S = Λ + Σ ΦᵀDΦ at the last refresh (row-major; a step "
           "solves with it as products)"),
     Field("piv", ("n_modes",), "row pivots of the elimination that formed it (piv[k] >= k; not read by a step)",
@@ -141,6 +149,12 @@ class StepState:
     @staticmethod
     def shape_of(field: Field, dims: StepDims) -> tuple[int, ...]:
         return _shape(dims, field.shape)
+
+    @staticmethod
+    def recorded_shape(field: Field, dims: StepDims) -> tuple[int, ...]:
+        """The shape of one captured row of ``field`` (its ``record_rows`` of the leading axis)."""
+        shape = _shape(dims, field.shape)
+        return shape if field.record_rows is None else (len(field.record_rows), *shape[1:])
 
     def get(self) -> dict[str, np.ndarray]:
         """Copies of the evolving fields."""

@@ -54,9 +54,10 @@ def test_every_step_buffer_is_a_kernel_pointer_of_its_type_and_recorded_ones_hav
         assert kinds[f.name] == ("long*" if f.dtype == "long" else "double*"), f.name
     for f in RECORDED:
         assert kinds[f"rec_{f.name}"] == "double*", f.name
-    # the capture copies exactly the recorded fields
-    capture = re.search(r"void vbi_capture\(.*?\{(.*?)\n\}", KERNEL_C.read_text(), re.S).group(1)
-    assert sorted(re.findall(r"c->rec_(\w+)", capture)) == sorted(f.name for f in RECORDED)
+    # the capture, and the batch's capture from its panels, copy exactly the recorded fields
+    for fn in (r"void vbi_capture", r"static void batch_capture"):
+        capture = re.search(fn + r"\(.*?\{(.*?)\n\}", KERNEL_C.read_text(), re.S).group(1)
+        assert set(re.findall(r"->rec_(\w+)", capture)) == {f.name for f in RECORDED}, fn
 
 
 @pytest.fixture(scope="module")
