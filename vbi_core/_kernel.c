@@ -1437,7 +1437,7 @@ typedef struct {
     double *R, *T, *U; /* (c i, P) */
     double *HB, *QB, *DQ, *SQ; /* (N, P); SQ: the right-hand sides of the products with S⁻¹ */
     double *QF;  /* (c f, P) */
-    double *DZ;  /* (c, P, 4 w): the change of each sample's remainder, a row per sample */
+    double *DZ;  /* (c, 4 w, P): the change of each sample's remainder */
     double *A6;  /* (2, c i, N): Φ', Φ'' at the interface rows */
     double *C6;  /* (c i, 2 P) and (c i, P): Φ' [q v], Φ'' q */
     double *SP;  /* (c f + N, 3, P): the samples' states (q, v, a) from step to step; X is its bridge rows */
@@ -1841,16 +1841,19 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
             contact_view in = {bw->QF + j, bw->SP + j, bw->SP + P + j, bw->U + j, bw->PS + j, P, 3 * P, P, P};
             codes_step[j] = contact_at(cs[live[j]], &in, a0, speed, speed_ref, 1, speed_floor);
         }
+        /* DZ (c, nz, P), the sample innermost: O += W's z columns · DZ car by car as panel products */
         memset(bw->DZ, 0, sizeof(double) * nz * nc * P);
         for (long j = 0; j < L; j++) {
             if (codes_step[j]) continue;
             vbi_ctx *c = cs[live[j]];
             for (long car = 0; car < nc; car++)
                 for (long a = 0; a < nz; a++)
-                    bw->DZ[(car * P + j) * nz + a] = c->z[car * nz + a]
+                    bw->DZ[(car * nz + a) * P + j] = c->z[car * nz + a]
                         - (c0->cp_val ? bw->WT[(car * nin + col_z + a) * P + j] : bw->WV[(car * P + j) * nin + col_z + a]);
         }
-        car_products(c0, bw, col_z, nz, bw->DZ, 1);
+        for (long car = 0; car < nc; car++)
+            bmm(bw, rows, 0, nz, 0, c0->w_matrix + car * c0->w_stride + col_z, nin, 1, bw->DZ + car * nz * P, P,
+                bw->O + car * rows * P, P, P);
         batch_r(c0, bw);
     }
     batch_refine(c0, bw);
