@@ -1049,6 +1049,17 @@ static void wheel_forces_lanes(const vbi_ctx *c0, long n, const double *restrict
     }
 }
 
+/* Wheelset `slot`'s constants in P lanes; the contact's numbers only with a contact (a context without one,
+ * the standalone FMU's, has none) */
+static void wheelset_lanes(const vbi_ctx *c0, long slot, long P, int has_contact, double *f11, double *f12, double *w,
+                           double *mask) {
+    double f11_s = 0.0, f12_s = 0.0, w_s = 0.0, mask_s = 0.0;
+    if (has_contact) { f11_s = c0->f11[slot]; f12_s = c0->f12[slot]; w_s = c0->static_load[slot]; mask_s = c0->mask[slot]; }
+    for (long t = 0; t < P; t++) {
+        f11[t] = f11_s; f12[t] = f12_s; w[t] = w_s; mask[t] = mask_s;
+    }
+}
+
 /* The wheel forces of wheelset k of car `car` for P columns at once (a lockstep batch's samples, or P = 1:
  * one run): λ = D u − r from u, r: (c i, P), the columns innermost; ci_p: (5, P), the wheelset's contact
  * inputs; into pq (4, P) as wheel_forces_lanes, every lane with the wheelset's constants. */
@@ -1069,12 +1080,7 @@ static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *
         const double *ra = R + (3 * k + a) * P;
         for (long t = 0; t < P; t++) la[t] -= ra[t];
     }
-    /* the contact's numbers only with a contact (a context without one, the standalone FMU's, has none) */
-    double f11_s = 0.0, f12_s = 0.0, w_s = 0.0, mask_s = 0.0;
-    if (has_contact) { f11_s = c0->f11[slot]; f12_s = c0->f12[slot]; w_s = c0->static_load[slot]; mask_s = c0->mask[slot]; }
-    for (long t = 0; t < P; t++) {
-        f11[t] = f11_s; f12[t] = f12_s; w[t] = w_s; mask[t] = mask_s;
-    }
+    wheelset_lanes(c0, slot, P, has_contact, f11, f12, w, mask);
     wheel_forces_lanes(c0, P, lam, ci_p, f11, f12, w, mask, v, has_contact, pq);
 }
 
@@ -1704,20 +1710,26 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
         for (long j = 0; j < L; j++) if (!codes_step[j]) fold_station(cs[live[j]], s, v[j], av[j], l[j], al[j]);
     }
     double v = speed > speed_floor ? speed : speed_floor;
-    double ci_p[5 * P], pq[4 * P];
+    long ni = c0->ni;
+    double ci_p[5 * P], pq[4 * P], lam[ni * P], f11[P], f12[P], w[P], mask[P];
     for (long t = 0; t < 5 * P; t++) ci_p[t] = 0.0;
     for (long car = 0; car < nc; car++) {
         long sy = c0->carbody_slot[2 * car], sz = c0->carbody_slot[2 * car + 1];
         const double *ay = bw->SP + ((car * nf + (sy >= 0 ? sy : 0)) * 3 + 2) * P;
         const double *az = bw->SP + ((car * nf + (sz >= 0 ? sz : 0)) * 3 + 2) * P;
         for (long j = 0; j < L; j++) if (!codes_step[j]) fold_carbody(cs[live[j]], car, az[j], ay[j]);
+        /* the car's interface forces λ = D u − r as one panel product (the sums of wheel_forces_cols, in its order) */
+        memset(lam, 0, sizeof(double) * ni * P);
+        bmm(bw, ni, 0, ni, 0, c0->d_ii + car * c0->d_stride, ni, 1, bw->U + car * ni * P, P, lam, P, P);
+        for (long t = 0; t < ni * P; t++) lam[t] -= bw->R[car * ni * P + t];
         for (long k = 0; k < nw; k++) {
             long slot = car * nw + k;
             if (c0->ws_valid[slot] == 0.0) continue;
             if (has_contact)
                 for (long j = 0; j < L; j++)
                     for (long m = 0; m < 5; m++) ci_p[m * P + j] = cs[live[j]]->ci[slot * 5 + m];
-            wheel_forces_cols(c0, bw->U, bw->R, bw->P, car, k, v, has_contact, ci_p, pq);
+            wheelset_lanes(c0, slot, P, has_contact, f11, f12, w, mask);
+            wheel_forces_lanes(c0, P, lam + 3 * k * P, ci_p, f11, f12, w, mask, v, has_contact, pq);
             for (long j = 0; j < L; j++) {
                 if (codes_step[j]) continue;
                 double p[2] = {pq[j], pq[P + j]}, q[2] = {pq[2 * P + j], pq[3 * P + j]};
