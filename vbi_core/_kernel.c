@@ -1339,15 +1339,123 @@ static inline void mm_block8(const long *r, long kn, const long *kl, const doubl
         _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) v8_store(C + r[q] * ldc + j0 + 8 * v, x[q][v]);
 }
 
+/* as mm_block8 for rows of A contiguous in k (acs == 1, every k): a pointer per row, k four at a time, so that a
+ * load of A takes no address arithmetic of its own (mm_block8's lea and imul per fma: 0.8x the time, measured) */
+static inline void mm_block8d(const long *r, long kn, const double *restrict A, long ars, const double *restrict B,
+                              long ldb, double *restrict C, long ldc, long j0, const long nr, const long nv) {
+    v8d x[12][3];
+    const double *a[12];
+    _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++) {
+        a[q] = A + r[q] * ars;
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[q][v] = v8_load(C + r[q] * ldc + j0 + 8 * v);
+    }
+    const double *b = B + j0;
+    long kk = 0;
+    for (; kk + 4 <= kn; kk += 4) {
+        _Pragma("GCC unroll 4") for (long u = 0; u < 4; u++) {
+            v8d bv[3];
+            _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) bv[v] = v8_load(b + u * ldb + 8 * v);
+            _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++)
+                _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[q][v] = VMADD(a[q][u], bv[v], x[q][v]);
+        }
+        _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++) a[q] += 4;
+        b += 4 * ldb;
+    }
+    for (; kk < kn; kk++) {
+        v8d bv[3];
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) bv[v] = v8_load(b + 8 * v);
+        _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++) {
+            _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[q][v] = VMADD(a[q][0], bv[v], x[q][v]);
+            a[q]++;
+        }
+        b += ldb;
+    }
+    _Pragma("GCC unroll 12") for (long q = 0; q < nr; q++)
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) v8_store(C + r[q] * ldc + j0 + 8 * v, x[q][v]);
+}
+
+#ifdef FP_FAST_FMA
+#define MM_COLS8 1
+/* the 8 × 8 transpose of x[0..8) (rows of 8 lanes) */
+static inline void v8_transpose(__m512d *x) {
+    __m512d t[8], u[8];
+    for (int p = 0; p < 4; p++) {
+        t[2 * p] = _mm512_unpacklo_pd(x[2 * p], x[2 * p + 1]);
+        t[2 * p + 1] = _mm512_unpackhi_pd(x[2 * p], x[2 * p + 1]);
+    }
+    for (int h = 0; h < 2; h++) {
+        u[4 * h] = _mm512_shuffle_f64x2(t[4 * h], t[4 * h + 2], 0x88);
+        u[4 * h + 1] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0x88);
+        u[4 * h + 2] = _mm512_shuffle_f64x2(t[4 * h], t[4 * h + 2], 0xdd);
+        u[4 * h + 3] = _mm512_shuffle_f64x2(t[4 * h + 1], t[4 * h + 3], 0xdd);
+    }
+    for (int c = 0; c < 4; c++) {
+        x[c] = _mm512_shuffle_f64x2(u[c], u[c + 4], 0x88);
+        x[c + 4] = _mm512_shuffle_f64x2(u[c], u[c + 4], 0xdd);
+    }
+}
+
+/* mm_block8 where A's columns are contiguous (ars == 1, rows i0.. without a row list: Φᵀ R): the block's rows
+ * in the lanes, a sum per row vector and sample, so that one load of A serves 8 fmas (the loads of A were the
+ * bound); a·b = b·a, so each element is the same fma chain.  C's rows are transposed in and out; rows from m on
+ * are masked off. */
+static inline void mm_cols8(long i0, long m, long kn, const long *kl, const double *restrict A, long acs,
+                            const double *restrict B, long ldb, double *restrict C, long ldc, long j0, const long nv) {
+    __m512d x[3][8];
+    __mmask8 mk[3];
+    _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) {
+        long n = m - i0 - 8 * v;
+        mk[v] = n >= 8 ? 0xff : (__mmask8)((1u << n) - 1);
+        _Pragma("GCC unroll 8") for (long l = 0; l < 8; l++)
+            x[v][l] = l < n ? _mm512_loadu_pd(C + (i0 + 8 * v + l) * ldc + j0) : _mm512_setzero_pd();
+        v8_transpose(x[v]);
+    }
+    for (long kk = 0; kk < kn; kk++) {
+        long k = kl ? kl[kk] : kk;
+        const double *a = A + k * acs + i0, *b = B + k * ldb + j0;
+        __m512d av[3];
+        _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) av[v] = _mm512_maskz_loadu_pd(mk[v], a + 8 * v);
+        _Pragma("GCC unroll 8") for (long l = 0; l < 8; l++) {
+            __m512d e = _mm512_set1_pd(b[l]);
+            _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) x[v][l] = _mm512_fmadd_pd(av[v], e, x[v][l]);
+        }
+    }
+    _Pragma("GCC unroll 3") for (long v = 0; v < nv; v++) {
+        long n = m - i0 - 8 * v;
+        v8_transpose(x[v]);
+        _Pragma("GCC unroll 8") for (long l = 0; l < 8; l++)
+            if (l < n) _mm512_storeu_pd(C + (i0 + 8 * v + l) * ldc + j0, x[v][l]);
+    }
+}
+#endif
+
 /* as mm_panels for pw == 8: blocks of 8 rows × 1 vector, 6 × 2 or 4 × 3 (the widest strip the width leaves) */
-static inline void mm_wide8(long m, const long *il, long kn, const long *kl, const double *restrict A, long ars,
-                            long acs, const double *restrict B, long ldb, double *restrict C, long ldc, long width) {
+static inline __attribute__((always_inline)) void mm_wide8(long m, const long *il, long kn, const long *kl,
+                                                           const double *restrict A, long ars, long acs,
+                                                           const double *restrict B, long ldb, double *restrict C,
+                                                           long ldc, long width, const int dense) {
+#ifdef MM_COLS8
+    if (!dense && ars == 1 && !il) {
+        for (long j0 = 0; j0 < width; j0 += 8)
+            for (long i = 0; i < m; i += 24) {
+                long nv = (m - i + 7) / 8;
+                if (nv >= 3) mm_cols8(i, m, kn, kl, A, acs, B, ldb, C, ldc, j0, 3);
+                else if (nv == 2) mm_cols8(i, m, kn, kl, A, acs, B, ldb, C, ldc, j0, 2);
+                else mm_cols8(i, m, kn, kl, A, acs, B, ldb, C, ldc, j0, 1);
+            }
+        return;
+    }
+#endif
     for (long j0 = 0; j0 < width;) {
         long nv = width - j0 >= 24 ? 3 : width - j0 >= 16 ? 2 : 1, nr = nv == 1 ? 8 : 12 / nv;
         for (long i = 0; i < m; i += nr) {
             long r[12];
             for (long q = 0; q < nr; q++) { long iq = i + q < m ? i + q : m - 1; r[q] = il ? il[iq] : iq; }
-            if (nv == 3) mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 4, 3);
+            if (dense) {
+                if (nv == 3) mm_block8d(r, kn, A, ars, B, ldb, C, ldc, j0, 4, 3);
+                else if (nv == 2) mm_block8d(r, kn, A, ars, B, ldb, C, ldc, j0, 6, 2);
+                else mm_block8d(r, kn, A, ars, B, ldb, C, ldc, j0, 8, 1);
+            } else if (nv == 3) mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 4, 3);
             else if (nv == 2) mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 6, 2);
             else mm_block8(r, kn, kl, A, ars, acs, B, ldb, C, ldc, j0, 8, 1);
         }
@@ -1364,7 +1472,7 @@ static inline void mm_panels(long m, const long *il, long kn, const long *kl, co
                              const long pw, const int dense) {
     if (dense) { kl = 0; acs = 1; } /* constants where inlined: plain rows of A, every k */
 #if defined(__AVX512F__)
-    if (pw == 8) { mm_wide8(m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, width); return; }
+    if (pw == 8) { mm_wide8(m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, width, dense); return; }
 #endif
     for (long j0 = 0; j0 < width; j0 += pw) {
         long i = 0;
