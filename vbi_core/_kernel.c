@@ -84,15 +84,19 @@ typedef struct {
     long cp_stride;
     double *t_solve;
     long t_stride;
+    /* the state columns a recorder keeps (q and a rows of each): the car bodies' coordinates, then the modes */
+    long *rec_index;
+    long rec_n;
 } vbi_ctx;
 
-/* Copy the current step into row k of the recorder's block: the state's q and a rows (no response
- * reads the velocities: step_state's record_rows), and the wheel–rail forces' inputs u, r, ci where
- * the recorder takes them (NULL: its sinks read no wheel force). */
+/* Copy the current step into row k of the recorder's block: the q and a rows of the state's columns
+ * rec_index (no response reads the velocities nor a car's coordinates but its body's: step_state's
+ * record_rows, record_cols), and the wheel–rail forces' inputs u, r, ci where the recorder takes them
+ * (NULL: its sinks read no wheel force). */
 void vbi_capture(vbi_ctx *c, long k) {
-    long ntot = c->nc * c->nf + c->nb, nrow = c->nc * c->ni;
-    memcpy(c->rec_state + k * 2 * ntot, c->state, sizeof(double) * ntot);
-    memcpy(c->rec_state + k * 2 * ntot + ntot, c->state + 2 * ntot, sizeof(double) * ntot);
+    long ntot = c->nc * c->nf + c->nb, nrow = c->nc * c->ni, n = c->rec_n;
+    double *q = c->rec_state + k * 2 * n, *a = q + n;
+    for (long i = 0; i < n; i++) { q[i] = c->state[c->rec_index[i]]; a[i] = c->state[2 * ntot + c->rec_index[i]]; }
     if (c->rec_u) memcpy(c->rec_u + k * nrow, c->u, sizeof(double) * nrow);
     if (c->rec_r) memcpy(c->rec_r + k * nrow, c->r, sizeof(double) * nrow);
     if (c->rec_ci) memcpy(c->rec_ci + k * c->nc * c->nw * 5, c->ci, sizeof(double) * c->nc * c->nw * 5);
@@ -1710,13 +1714,14 @@ static void panel_store(vbi_ctx *c, const batch_work *bw, long j) {
 /* Row k of the recorder blocks of the live samples straight from the panels: what vbi_capture copies
  * after panel_store (the state's q and a rows, u, r), and each sample's own ci */
 static void batch_capture(vbi_ctx **cs, const long *live, long L, const batch_work *bw, long k) {
-    long P = bw->P, ntot = bw->ntot, nrow = cs[live[0]]->nc * cs[live[0]]->ni;
-    for (long i = 0; i < ntot; i++) {
-        const double *q = bw->SP + i * 3 * P, *a = q + 2 * P;
+    const vbi_ctx *c0 = cs[live[0]];
+    long P = bw->P, n = c0->rec_n, nrow = c0->nc * c0->ni;
+    for (long i = 0; i < n; i++) {
+        const double *q = bw->SP + c0->rec_index[i] * 3 * P, *a = q + 2 * P;
         for (long j = 0; j < L; j++) {
-            double *dst = cs[live[j]]->rec_state + k * 2 * ntot + i;
+            double *dst = cs[live[j]]->rec_state + k * 2 * n + i;
             dst[0] = q[j];
-            dst[ntot] = a[j];
+            dst[n] = a[j];
         }
     }
     for (long j = 0; j < L; j++) {

@@ -253,6 +253,7 @@ class _Ctx(ctypes.Structure):
         ("on_bridge", _LP),
         ("cp_ptr", _LP), ("cp_col", _LP), ("cp_val", _DP), ("cp_stride", ctypes.c_long),
         ("t_solve", _DP), ("t_stride", ctypes.c_long),
+        ("rec_index", _LP), ("rec_n", ctypes.c_long),
     ]
 
 
@@ -419,6 +420,8 @@ class KernelBinding:
                 self._set(f"rec_{f.name}", arr)
         for name, arr in (("rec_time", rows.t), ("rec_position", rows.pos), ("rec_speed", rows.v)):
             self._set(name, arr)
+        self._set("rec_index", np.ascontiguousarray(rows.columns, dtype=self.keep["piv"].dtype))
+        self.ctx.rec_n = len(rows.columns)
 
     def _set(self, name: str, arr: np.ndarray) -> None:
         self.keep[name] = arr

@@ -81,10 +81,11 @@ class _Rows:
     leading axis the row.  ``wheels``: whether the wheel–rail forces' inputs (the fields of
     record group "wheels") are captured too; without them the rows hold None there."""
 
-    def __init__(self, n: int, dims, wheels: bool = True):
+    def __init__(self, n: int, dims, columns: np.ndarray, wheels: bool = True):
         self.n = 0
         self.system = None  # the condensed matrices the rows were stepped with
         self._dims = dims
+        self.columns = columns  # the state columns kept (recorded_columns)
         self.wheels = wheels
         self._allocate(n)
 
@@ -112,7 +113,9 @@ class _Rows:
             dst = getattr(self, f.name)
             if dst is not None:
                 src = getattr(st.buffers, f.name)
-                dst[k] = src if f.record_rows is None else src[list(f.record_rows)]
+                if f.record_rows is not None:
+                    src = src[list(f.record_rows)]
+                dst[k] = src if f.record_cols is None else src[..., self.columns]
 
 
 def station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
@@ -129,6 +132,15 @@ def _station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
     lateral = np.array(
         [np.interp(xs, br.x_m, br.lateral[:, n]) for n in range(br.n_modes)]).T.reshape(len(xs), br.n_modes)
     return vertical, lateral
+
+
+def recorded_columns(lay, slots: np.ndarray, n_modes: int) -> np.ndarray:
+    """(5 c + N,) the state columns a recorder keeps (StepDims.n_recorded): each car body's coordinates
+    (CARBODY_COORDS; a car without one repeats its first column, which no response reads), then the modes."""
+    n_c, n_f = lay.n_cars, lay.n_free
+    cars = np.arange(n_c)[:, None] * n_f
+    body = (cars + np.where(slots >= 0, slots, 0)).ravel()
+    return np.concatenate([body, n_c * n_f + np.arange(n_modes)]).astype(np.int64)
 
 
 def carbody_slots(lay) -> np.ndarray:
@@ -155,7 +167,8 @@ class Recorder:
         self.block_steps = block_steps
         self.station_vertical, self.station_lateral = station_shapes(br)
         self.carbody_slots = carbody_slots(lay)
-        self._rows = _Rows(block_steps, stepper.dims)
+        self.columns = recorded_columns(lay, self.carbody_slots, stepper.dims.n_modes)
+        self._rows = _Rows(block_steps, stepper.dims, self.columns)
         self._capture_c = stepper.kernel_capture(self._rows) if block_steps > 1 else None
 
     @property
@@ -246,7 +259,7 @@ class Recorder:
 
     def single(self) -> Sample:
         """The current instant as a sample, without disturbing a block in progress."""
-        one = _Rows(1, self.st.dims)
+        one = _Rows(1, self.st.dims, self.columns)
         one.system = self.st.current_system
         one.copy_from(0, self.st)
         one.n = 1
@@ -257,27 +270,24 @@ class Recorder:
         products): time, position, the deck, the car bodies, the modes.  Each on its own, so
         that a sink that reads a few fields at full rate pays for those only."""
         lay = self.st.layout
-        state = d["state"]  # [q; a] of the recorded state (its record_rows)
-        n_vf = lay.n_cars * lay.n_free
+        state = d["state"]  # [q; a] of the car bodies (5 per car) and the modes: recorded_columns
+        n_c = lay.n_cars
+        n_cb = 5 * n_c
         if key in ("time_s", "position_m", "speed_m_s"):
             return {"time_s": d["t"], "position_m": d["pos"], "speed_m_s": d["v"]}
         if key == "wheelset_position_m":
             x = d["pos"][:, None, None] + lay.wheelset_offsets_m[None]
             return {key: np.where(lay.wheelset_valid[None], x, np.nan)}
         if key == "modal_displacement":
-            return {key: state[:, 0, n_vf:].copy()}
+            return {key: state[:, 0, n_cb:].copy()}
         if key.startswith("station_"):
             row = 1 if key.endswith("accel_m_s2") else 0
             shapes = self.station_lateral if "_lateral_" in key else self.station_vertical
-            return {key: state[:, row, n_vf:] @ shapes.T}
+            return {key: state[:, row, n_cb:] @ shapes.T}
         # the car bodies: displacements (row 0) or both accelerations (row 1)
-        n_t, n_c = state.shape[0], lay.n_cars
-        slots = self.carbody_slots
-        cars, coords = np.nonzero(slots >= 0)
         row = 0 if key == "carbody_displacement" else 1
-        zf = state[:, row, :n_vf].reshape(n_t, n_c, lay.n_free)
-        out = np.full((n_t, n_c, 5), np.nan)
-        out[:, cars, coords] = zf[:, cars, slots[cars, coords]]
+        out = state[:, row, :n_cb].reshape(-1, n_c, 5)
+        out = np.where(self.carbody_slots[None] >= 0, out, np.nan)
         if row == 0:
             return {key: out}
         return {"carbody_lateral_accel_m_s2": out[..., 0], "carbody_vertical_accel_m_s2": out[..., 1]}

@@ -40,6 +40,10 @@ class StepDims:
         return self.n_cars * self.n_free + self.n_modes
 
     @property
+    def n_recorded(self) -> int:  # the state columns a recorder keeps: each car body's 5 coordinates, then the modes
+        return 5 * self.n_cars + self.n_modes
+
+    @property
     def n_in(self) -> int:  # per car: the input vector w of the condensed step (vbi_core.system)
         return 3 * self.n_free + 6 * self.n_interface + 4 * self.n_wheelsets
 
@@ -58,8 +62,10 @@ class Field:
     # the recorder's group: "base" (the deck, the car bodies, the modes) or "wheels" (the wheel–rail
     # forces' inputs, captured only where a sink reads those forces: see record.WHEEL_FIELDS)
     record_group: str = "base"
-    # the rows of the leading axis the recorder keeps (None: the whole field)
+    # the rows of the leading axis the recorder keeps (None: the whole field) and, where not all, how many
+    # columns of the last axis (a StepDims attribute; which ones: vbi_core.record.recorded_columns)
     record_rows: tuple | None = None
+    record_cols: str | None = None
 
     def numpy_dtype(self):
         if self.dtype == "long":
@@ -70,9 +76,10 @@ class Field:
 
 
 FIELDS: tuple[Field, ...] = (
-    # no response reads the velocities: the recorder keeps [q; a]
+    # no response reads the velocities nor a car's coordinates but its body's: the recorder keeps [q; a] of
+    # the car bodies and the modes
     Field("state", (3, "n_state"), "[q; v; a]: every car's free coordinates (car after car), then the modal "
-          "coordinates", recorded=True, record_rows=(0, 2)),
+          "coordinates", recorded=True, record_rows=(0, 2), record_cols="n_recorded"),
     Field("z", ("n_cars", "n_wheelsets", 4), "contact remainder of the last evaluation per wheelset: force, yaw "
           "moment, wheelset roll, roll rate (vbi_core.system Z_*)"),
     Field("phi", ("n_cars * n_interface", "n_modes"), "interface mode shapes (z, roll, y per wheelset) at the wheel "
@@ -152,9 +159,13 @@ class StepState:
 
     @staticmethod
     def recorded_shape(field: Field, dims: StepDims) -> tuple[int, ...]:
-        """The shape of one captured row of ``field`` (its ``record_rows`` of the leading axis)."""
-        shape = _shape(dims, field.shape)
-        return shape if field.record_rows is None else (len(field.record_rows), *shape[1:])
+        """The shape of one captured row of ``field`` (its ``record_rows`` of the leading axis, ``record_cols`` of the last)."""
+        shape = list(_shape(dims, field.shape))
+        if field.record_rows is not None:
+            shape[0] = len(field.record_rows)
+        if field.record_cols is not None:
+            shape[-1] = int(getattr(dims, field.record_cols))
+        return tuple(shape)
 
     def get(self) -> dict[str, np.ndarray]:
         """Copies of the evolving fields."""

@@ -94,3 +94,28 @@ def test_a_run_whose_sinks_read_no_wheel_force_captures_none_and_the_same_number
     assert res_lean.summary["bridge"] == res_full.summary["bridge"] and res_lean.summary["vehicles"] == res_full.summary["vehicles"]
     # the recorder is back to its default for whoever steps the stepper next
     assert prep.stepper.recorder.wheels and prep.stepper.recorder._rows.u is not None
+
+
+def test_a_block_holds_the_car_bodies_and_modes_of_the_stepper_state():
+    # the recorder keeps only the car bodies' and the modes' columns of the state (record.recorded_columns):
+    # a block's last row read back against the stepper's own state, found by coordinate name
+    from vbi_core.record import CARBODY_COORDS
+
+    prep = prepare(load_scenario("train-simple-span").with_overrides(duration_s=2.0))
+    st, rec = prep.stepper, prep.stepper.recorder
+    st.restart_peaks()
+    rec.capture()
+    rec.advance(prep.scenario.dt_s, np.full(1500, prep.scenario.speed_m_s), every=1)
+    block = rec.flush()
+    lay, state = st.layout, st.state
+    n_vf = lay.n_cars * lay.n_free
+    np.testing.assert_array_equal(block.data["modal_displacement"][-1], state[0, n_vf:])
+    checked = 0
+    for c, av in enumerate(lay.assembled):
+        for k, coord in enumerate(CARBODY_COORDS):
+            col = c * lay.n_free + lay.slot(c, f"{av.vehicle.carbody}.{coord}")
+            assert block.data["carbody_displacement"][-1, c, k] == state[0, col]
+            checked += 1
+        assert block.data["carbody_lateral_accel_m_s2"][-1, c] == state[2, c * lay.n_free + lay.slot(c, f"{av.vehicle.carbody}.y")]
+        assert block.data["carbody_vertical_accel_m_s2"][-1, c] == state[2, c * lay.n_free + lay.slot(c, f"{av.vehicle.carbody}.z")]
+    assert checked >= 5 and np.abs(state[2, :n_vf]).max() > 0  # a moving train, not a state at rest

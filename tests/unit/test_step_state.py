@@ -57,7 +57,8 @@ def test_every_step_buffer_is_a_kernel_pointer_of_its_type_and_recorded_ones_hav
     # the capture, and the batch's capture from its panels, copy exactly the recorded fields
     for fn in (r"void vbi_capture", r"static void batch_capture"):
         capture = re.search(fn + r"\(.*?\{(.*?)\n\}", KERNEL_C.read_text(), re.S).group(1)
-        assert set(re.findall(r"->rec_(\w+)", capture)) == {f.name for f in RECORDED}, fn
+        # (rec_index, rec_n: the state columns kept, not a field)
+        assert set(re.findall(r"->rec_(\w+)", capture)) - {"index", "n"} == {f.name for f in RECORDED}, fn
 
 
 @pytest.fixture(scope="module")
