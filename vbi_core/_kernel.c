@@ -1164,7 +1164,7 @@ static void fold_wheelset(vbi_ctx *c, long car, long slot, const double p[2], co
 }
 
 /* The responses behind summary.json at the current step, folded into c->peaks
- * (the same formulas as record.Recorder._compute and sinks.PeakTracker: wheel
+ * (the same formulas as record.Recorder._base, _wheels and sinks.PeakTracker: wheel
  * loads from λ = D u − r, lateral wheel forces from the creep law split between
  * the wheels, then extremes that skip NaN as numpy's fmax/nanmax do). */
 static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed_floor) {
