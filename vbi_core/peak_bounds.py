@@ -39,15 +39,18 @@ MAX_PENDING = 32
 
 def chunk_ranges(q: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(starts, hi, lo): the first row and the per-mode max and min of each ``rows``-row chunk of q."""
-    n = q.shape[0]
+    n, k = q.shape
     starts = np.arange(0, n, rows)
-    whole = (n // rows) * rows
-    # a reshape reduces twice as fast as reduceat along the rows
-    head = q[:whole].reshape(-1, rows, q.shape[1])
-    hi, lo = head.max(axis=1), head.min(axis=1)
-    if whole < n:
-        hi = np.vstack([hi, q[whole:].max(axis=0)])
-        lo = np.vstack([lo, q[whole:].min(axis=0)])
+    full = n // rows
+    hi, lo = np.empty((starts.size, k), q.dtype), np.empty((starts.size, k), q.dtype)
+    # a reshape reduces twice as fast as reduceat along the rows; the last, short chunk written in place
+    # (no stacking of copies)
+    head = q[:full * rows].reshape(full, rows, k)
+    head.max(axis=1, out=hi[:full])
+    head.min(axis=1, out=lo[:full])
+    if full < starts.size:
+        q[full * rows:].max(axis=0, out=hi[full])
+        q[full * rows:].min(axis=0, out=lo[full])
     return starts, hi, lo
 
 

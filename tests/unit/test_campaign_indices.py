@@ -90,6 +90,28 @@ def test_sperling_of_two_harmonics_adds_in_the_tenth_power():
     assert indices.sperling_from_history(a, dt, "vertical") == pytest.approx((w1**10 + w2**10) ** 0.1, rel=1e-9)
 
 
+def test_sperling_of_several_records_at_once_is_each_records_own():
+    # records of two lengths (one with NaN gaps: its finite values count), mixed directions and a record too
+    # short for an index, transformed in groups of equal length: each against the textbook formula and
+    # against the record alone
+    from vbi_core.assessment import sperling_from_histories
+
+    dt = 0.005
+    t = np.arange(4000) * dt
+    sines = [(1.0, 0.3), (4.0, 0.5), (8.0, 0.2)]
+    records = [amp * np.sin(2 * np.pi * f * t + 0.3) for f, amp in sines]
+    gapped = np.concatenate([records[0], np.full(7, np.nan)])  # 4000 finite values: grouped with the others
+    short_t = np.arange(2000) * dt
+    records += [gapped, 0.5 * np.sin(2 * np.pi * 5.0 * short_t), np.array([1.0, np.nan, 2.0])]
+    directions = ["vertical", "lateral", "vertical", "vertical", "lateral", "vertical"]
+    out = sperling_from_histories(records, dt, directions)
+    F = {"vertical": _F_vertical, "lateral": _F_lateral}
+    for k, ((f, amp), d) in enumerate(zip(sines + [sines[0], (5.0, 0.5)], directions)):
+        assert out[k] == pytest.approx(0.896 * ((100 * amp) ** 3 * F[d](f) / f) ** 0.1, rel=1e-9), k
+        assert out[k] == indices.sperling_from_history(records[k], dt, d), k
+    assert out[3] == out[0] and math.isnan(out[5])
+
+
 def test_deck_filter_keeps_frequencies_up_to_the_cutoff():
     dt = 1e-3
     t = np.arange(4000) * dt
