@@ -104,6 +104,51 @@ void vbi_capture(vbi_ctx *c, long k) {
 
 #define AT2(a, n1, i, j) ((a)[(i) * (n1) + (j)])
 
+/* The v4 build's 512-bit forms of the step's short dot products: gcc tuned for skylake-avx512 vectorises the
+ * `omp simd` loops with 256-bit vectors and finishes N = 70 with scalar code; these take 8 lanes a load, the
+ * tail of a row as one masked load, and reduce 8 sums at once (hsum8) instead of one horizontal sum each. */
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#define VBI_ZMM 1
+/* lane r: the sum of s_r's lanes (a transpose-add tree: 14 shuffles and 7 adds for the 8 sums) */
+static inline __m512d hsum8(__m512d s0, __m512d s1, __m512d s2, __m512d s3, __m512d s4, __m512d s5, __m512d s6,
+                            __m512d s7) {
+    __m512d a = _mm512_add_pd(_mm512_unpacklo_pd(s0, s1), _mm512_unpackhi_pd(s0, s1));
+    __m512d b = _mm512_add_pd(_mm512_unpacklo_pd(s2, s3), _mm512_unpackhi_pd(s2, s3));
+    __m512d c = _mm512_add_pd(_mm512_unpacklo_pd(s4, s5), _mm512_unpackhi_pd(s4, s5));
+    __m512d d = _mm512_add_pd(_mm512_unpacklo_pd(s6, s7), _mm512_unpackhi_pd(s6, s7));
+    __m512d e = _mm512_add_pd(_mm512_shuffle_f64x2(a, b, 0x88), _mm512_shuffle_f64x2(a, b, 0xdd));
+    __m512d f = _mm512_add_pd(_mm512_shuffle_f64x2(c, d, 0x88), _mm512_shuffle_f64x2(c, d, 0xdd));
+    return _mm512_add_pd(_mm512_shuffle_f64x2(e, f, 0x88), _mm512_shuffle_f64x2(e, f, 0xdd));
+}
+/* the first n & 7 lanes (a row's tail) */
+static inline __mmask8 tail_mask(long n) { return (__mmask8)((1u << (n & 7)) - 1); }
+
+/* lane r: Σ_t a[t] b_r[t], t < k: one load of a serves the 8 rows */
+static inline __m512d dot8(const double *restrict a, const double *b0, const double *b1, const double *b2,
+                           const double *b3, const double *b4, const double *b5, const double *b6, const double *b7,
+                           long k) {
+    __m512d s0 = _mm512_setzero_pd(), s1 = s0, s2 = s0, s3 = s0, s4 = s0, s5 = s0, s6 = s0, s7 = s0;
+    long t = 0;
+    for (; t + 8 <= k; t += 8) {
+        __m512d x = _mm512_loadu_pd(a + t);
+        s0 = _mm512_fmadd_pd(_mm512_loadu_pd(b0 + t), x, s0); s1 = _mm512_fmadd_pd(_mm512_loadu_pd(b1 + t), x, s1);
+        s2 = _mm512_fmadd_pd(_mm512_loadu_pd(b2 + t), x, s2); s3 = _mm512_fmadd_pd(_mm512_loadu_pd(b3 + t), x, s3);
+        s4 = _mm512_fmadd_pd(_mm512_loadu_pd(b4 + t), x, s4); s5 = _mm512_fmadd_pd(_mm512_loadu_pd(b5 + t), x, s5);
+        s6 = _mm512_fmadd_pd(_mm512_loadu_pd(b6 + t), x, s6); s7 = _mm512_fmadd_pd(_mm512_loadu_pd(b7 + t), x, s7);
+    }
+    if (t < k) {
+        __mmask8 m = tail_mask(k);
+        __m512d x = _mm512_maskz_loadu_pd(m, a + t);
+        s0 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b0 + t), x, s0); s1 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b1 + t), x, s1);
+        s2 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b2 + t), x, s2); s3 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b3 + t), x, s3);
+        s4 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b4 + t), x, s4); s5 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b5 + t), x, s5);
+        s6 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b6 + t), x, s6); s7 = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, b7 + t), x, s7);
+    }
+    return hsum8(s0, s1, s2, s3, s4, s5, s6, s7);
+}
+#endif
+
 /* Linear interpolation between rows i and i + 1 of a table at fractional index t,
  * 0 ≤ t < n + 1 (the caller has checked: both rows exist); the forward difference is
  * formed here as numpy forms the tables' stored ones (UniformTable.diff), so the same numbers. */
@@ -257,6 +302,25 @@ static void dots(const double *restrict A, long lda, long na, const double *rest
             for (long q = 0; q < 4; q++) { double *d = C + (i + q) * ci + j * cj; *d = accumulate ? *d + s[q] : s[q]; }
         }
     }
+#ifdef VBI_ZMM
+    /* one row of A: rows of B 8 at a time, a short block repeating its last row (its loads hit L1) */
+    for (; i < na; i++) {
+        const double *a0 = A + i * lda;
+        for (long j = 0; j < nbr; j += 8) {
+            long m = nbr - j < 8 ? nbr - j : 8;
+            const double *b[8];
+            for (long r = 0; r < 8; r++) b[r] = B + (j + (r < m ? r : m - 1)) * ldb;
+            __m512d y = dot8(a0, b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], k);
+            double *d = C + i * ci + j * cj;
+            if (cj == 1 && !accumulate) _mm512_mask_storeu_pd(d, (__mmask8)((1u << m) - 1), y);
+            else {
+                double s[8];
+                _mm512_storeu_pd(s, y);
+                for (long r = 0; r < m; r++) d[r * cj] = accumulate ? d[r * cj] + s[r] : s[r];
+            }
+        }
+    }
+#endif
     for (; i < na; i++) {
         const double *a0 = A + i * lda;
         long j = 0;
@@ -376,6 +440,37 @@ static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restri
     const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
     const double *ba = c->mode_base + ia * 3 * nb, *ea = ba + 3 * nb;
     const double *bb = c->mode_base + ib * 3 * nb, *eb = bb + 3 * nb;
+#ifdef VBI_ZMM
+    /* the three components in one pass: each load of q, v, a serves 18 sums */
+    {
+        __m512d s[18];
+        for (int j = 0; j < 18; j++) s[j] = _mm512_setzero_pd();
+        __m512d vfa = _mm512_set1_pd(fa), vfb = _mm512_set1_pd(fb);
+        for (long n = 0; n < nb; n += 8) {
+            __mmask8 m = nb - n >= 8 ? 0xff : tail_mask(nb);
+            __m512d q = _mm512_maskz_loadu_pd(m, qn + n), v = _mm512_maskz_loadu_pd(m, vn + n);
+            __m512d a = _mm512_maskz_loadu_pd(m, an + n);
+            _Pragma("GCC unroll 3") for (int comp = 0; comp < 3; comp++) {
+                long o = comp * nb + n;
+                __m512d b0 = _mm512_maskz_loadu_pd(m, ba + o), b1 = _mm512_maskz_loadu_pd(m, bb + o);
+                __m512d pa = _mm512_fmadd_pd(_mm512_sub_pd(_mm512_maskz_loadu_pd(m, ea + o), b0), vfa, b0);
+                __m512d pb = _mm512_fmadd_pd(_mm512_sub_pd(_mm512_maskz_loadu_pd(m, eb + o), b1), vfb, b1);
+                _mm512_mask_storeu_pd(da + o, m, pa); _mm512_mask_storeu_pd(db + o, m, pb);
+                s[3 * comp] = _mm512_fmadd_pd(pa, q, s[3 * comp]);
+                s[3 * comp + 1] = _mm512_fmadd_pd(pa, v, s[3 * comp + 1]);
+                s[3 * comp + 2] = _mm512_fmadd_pd(pa, a, s[3 * comp + 2]);
+                s[9 + 3 * comp] = _mm512_fmadd_pd(pb, q, s[9 + 3 * comp]);
+                s[10 + 3 * comp] = _mm512_fmadd_pd(pb, v, s[10 + 3 * comp]);
+                s[11 + 3 * comp] = _mm512_fmadd_pd(pb, a, s[11 + 3 * comp]);
+            }
+        }
+        _mm512_storeu_pd(psa, hsum8(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]));
+        psa[8] = _mm512_reduce_add_pd(s[8]);
+        _mm512_storeu_pd(psb, hsum8(s[9], s[10], s[11], s[12], s[13], s[14], s[15], s[16]));
+        psb[8] = _mm512_reduce_add_pd(s[17]);
+        return;
+    }
+#endif
     for (long comp = 0; comp < 3; comp++) {
         const double *bac = ba + comp * nb, *eac = ea + comp * nb, *bbc = bb + comp * nb, *ebc = eb + comp * nb;
         double *dac = da + comp * nb, *dbc = db + comp * nb;
@@ -404,6 +499,41 @@ static void convective2(const vbi_ctx *c, double ta, double tb, double speed, do
      * the same numbers (the differences are formed the same way), half the memory swept */
     const double *a1 = c->mode_d1_base + ia * 3 * nb, *a2 = c->mode_d2_base + ia * 3 * nb;
     const double *b1 = c->mode_d1_base + ib * 3 * nb, *b2 = c->mode_d2_base + ib * 3 * nb;
+#ifdef VBI_ZMM
+    for (long comp = 0; comp < 3; comp++) {
+        const double *pa1 = a1 + comp * nb, *pa1e = pa1 + 3 * nb, *pa2 = a2 + comp * nb, *pa2e = pa2 + 3 * nb;
+        const double *pb1 = b1 + comp * nb, *pb1e = pb1 + 3 * nb, *pb2 = b2 + comp * nb, *pb2e = pb2 + 3 * nb;
+        __m512d s[12];
+        for (int j = 0; j < 12; j++) s[j] = _mm512_setzero_pd();
+        for (long n = 0; n < nb; n += 8) {
+            __mmask8 m = nb - n >= 8 ? 0xff : tail_mask(nb);
+            __m512d x = _mm512_maskz_loadu_pd(m, qn + n), y = _mm512_maskz_loadu_pd(m, vn + n);
+            __m512d r;
+            r = _mm512_maskz_loadu_pd(m, pa1 + n); s[0] = _mm512_fmadd_pd(r, x, s[0]); s[2] = _mm512_fmadd_pd(r, y, s[2]);
+            r = _mm512_maskz_loadu_pd(m, pa1e + n); s[1] = _mm512_fmadd_pd(r, x, s[1]); s[3] = _mm512_fmadd_pd(r, y, s[3]);
+            s[4] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, pa2 + n), x, s[4]);
+            s[5] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, pa2e + n), x, s[5]);
+            r = _mm512_maskz_loadu_pd(m, pb1 + n); s[6] = _mm512_fmadd_pd(r, x, s[6]); s[8] = _mm512_fmadd_pd(r, y, s[8]);
+            r = _mm512_maskz_loadu_pd(m, pb1e + n); s[7] = _mm512_fmadd_pd(r, x, s[7]); s[9] = _mm512_fmadd_pd(r, y, s[9]);
+            s[10] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, pb2 + n), x, s[10]);
+            s[11] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m, pb2e + n), x, s[11]);
+        }
+        double h[16];
+        _mm512_storeu_pd(h, hsum8(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]));
+        _mm512_storeu_pd(h + 8, hsum8(s[8], s[9], s[10], s[11], s[8], s[9], s[10], s[11]));
+        /* h: a1q a1qe a1v a1ve a2q a2qe b1q b1qe | b1v b1ve b2q b2qe */
+        double s1q = h[0] + fa * (h[1] - h[0]), s1v = h[2] + fa * (h[3] - h[2]), s2q = h[4] + fa * (h[5] - h[4]);
+        double *dst = ga + comp * 3;
+        dst[1] += speed * s1q;
+        dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
+        if (!gb) continue;
+        s1q = h[6] + fb * (h[7] - h[6]); s1v = h[8] + fb * (h[9] - h[8]); s2q = h[10] + fb * (h[11] - h[10]);
+        dst = gb + comp * 3;
+        dst[1] += speed * s1q;
+        dst[2] += 2.0 * speed * s1v + speed * speed * s2q + accel * s1q;
+    }
+    return;
+#endif
     for (long comp = 0; comp < 3; comp++) {
         const double *pa1 = a1 + comp * nb, *pa1e = pa1 + 3 * nb, *pa2 = a2 + comp * nb, *pa2e = pa2 + 3 * nb;
         const double *pb1 = b1 + comp * nb, *pb1e = pb1 + 3 * nb, *pb2 = b2 + comp * nb, *pb2e = pb2 + 3 * nb;
@@ -710,6 +840,40 @@ static void recover(vbi_ctx *c, const long *run, long nrun, const double *q, dou
 /* rhs += Φᵀ v (v over all interface rows), four rows at a time so that rhs is loaded and stored once for four */
 static void phi_t(const vbi_ctx *c, const long *run, long nrun, const double *v, double *restrict rhs) {
     long nb = c->nb;
+#ifdef VBI_ZMM
+    /* 24 elements of rhs held in registers over all the rows (loaded and stored once, not once per 4 rows) */
+    for (long n0 = 0; n0 < nb; n0 += 24) {
+        __mmask8 m[3];
+        __m512d x[3];
+        for (int q = 0; q < 3; q++) {
+            long left = nb - n0 - 8 * q;
+            m[q] = left >= 8 ? 0xff : left > 0 ? tail_mask(left) : 0;
+            x[q] = _mm512_maskz_loadu_pd(m[q], rhs + n0 + 8 * q);
+        }
+        for (long r = 0; r < nrun; r++) {
+            long a = run[2 * r], end = run[2 * r + 1];
+            for (; a + 4 <= end; a += 4) {
+                const double *p0 = c->phi + a * nb + n0, *p1 = p0 + nb, *p2 = p1 + nb, *p3 = p2 + nb;
+                __m512d s0 = _mm512_set1_pd(v[a]), s1 = _mm512_set1_pd(v[a + 1]);
+                __m512d s2 = _mm512_set1_pd(v[a + 2]), s3 = _mm512_set1_pd(v[a + 3]);
+                for (int q = 0; q < 3; q++) {
+                    __m512d l = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p1 + 8 * q), s1,
+                                                _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p0 + 8 * q), s0));
+                    __m512d h = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p3 + 8 * q), s3,
+                                                _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p2 + 8 * q), s2));
+                    x[q] = _mm512_add_pd(x[q], _mm512_add_pd(l, h));
+                }
+            }
+            for (; a < end; a++) {
+                const double *p = c->phi + a * nb + n0;
+                __m512d sa = _mm512_set1_pd(v[a]);
+                for (int q = 0; q < 3; q++) x[q] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p + 8 * q), sa, x[q]);
+            }
+        }
+        for (int q = 0; q < 3; q++) _mm512_mask_storeu_pd(rhs + n0 + 8 * q, m[q], x[q]);
+    }
+    return;
+#endif
     for (long m = 0; m < nrun; m++) {
         long a = run[2 * m], end = run[2 * m + 1];
         for (; a + 4 <= end; a += 4) {
