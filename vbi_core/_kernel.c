@@ -379,6 +379,17 @@ static long bridge_runs(const vbi_ctx *c, long *run) {
 /* The track state of wheelset row k at x from the scenario's own irregularity table: (z, roll, y) ×
  * (value, d/dt, d²/dt²) by the chain rule for a wheel at `speed` with `accel` (Stepper._track_state;
  * without acceleration the numpy path scales by (1, V, V²), hence the two branches). */
+/* Wheelset row k's track state from its table values g (z, roll, y) × (s, s', s''), by the chain rule */
+static void track_write(vbi_ctx *c, long k, const double *g, double speed, double accel) {
+    for (long comp = 0; comp < 3; comp++) {
+        double *dst = c->track + (k * 3 + comp) * 3;
+        double g0 = g[comp * 3], g1 = g[comp * 3 + 1], g2 = g[comp * 3 + 2];
+        dst[0] = g0;
+        if (accel != 0.0) { dst[2] = g2 * (speed * speed) + accel * g1; dst[1] = g1 * speed; }
+        else { dst[1] = g1 * speed; dst[2] = g2 * (speed * speed); }
+    }
+}
+
 static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     double g[9];
     /* rows i and i + 1 of the table itself, as the mode tables are read (the same numbers as its stored
@@ -387,13 +398,7 @@ static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     if (t < 0.0) t = 0.0;
     if (t < (double)(c->track_n + 1)) gather_rows(c->track_base, 9, t, g);
     else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof g); /* past the end: its last row (the numpy step clamps so) */
-    for (long comp = 0; comp < 3; comp++) {
-        double *dst = c->track + (k * 3 + comp) * 3;
-        double g0 = g[comp * 3], g1 = g[comp * 3 + 1], g2 = g[comp * 3 + 2];
-        dst[0] = g0;
-        if (accel != 0.0) { dst[2] = g2 * (speed * speed) + accel * g1; dst[1] = g1 * speed; }
-        else { dst[1] = g1 * speed; dst[2] = g2 * (speed * speed); }
-    }
+    track_write(c, k, g, speed, accel);
 }
 
 /* How far ahead of a wheel the kinematics asks the memory for its next table rows, s of travel.  A train
@@ -1839,6 +1844,40 @@ static void track_state(vbi_ctx *c, double position, double speed, double accel)
     }
 }
 
+/* track_state for the live samples of a batch whose tables share one grid (the same wheel positions, so the
+ * same table row and fraction for every sample: found once per wheelset), sample after sample within it;
+ * each sample's numbers as track_at's.  Returns 0 (nothing done) where the grids differ. */
+static int batch_track_state(vbi_ctx **cs, const long *live, long L, double position, double speed, double accel) {
+    const vbi_ctx *c0 = cs[live[0]];
+    for (long j = 1; j < L; j++) {
+        const vbi_ctx *c = cs[live[j]];
+        if (c->track_scale != c0->track_scale || c->track_offset != c0->track_offset || c->track_n != c0->track_n)
+            return 0;
+    }
+    long nrows = c0->nc * c0->nw, n = c0->track_n;
+    for (long k = 0; k < nrows; k++) {
+        double x = position + c0->offsets[k];
+        double t = x * c0->track_scale + c0->track_offset;
+        if (t < 0.0) t = 0.0;
+        int inside = t < (double)(n + 1);
+        long i = (long)t;
+        double f = t - (double)i;
+        double ta = (x + speed * VBI_LOOKAHEAD_S) * c0->track_scale + c0->track_offset;
+        long ahead = ta > 0.0 && ta < (double)(n + 1) ? (long)ta : -1;
+        for (long j = 0; j < L; j++) {
+            vbi_ctx *c = cs[live[j]];
+            double g[9];
+            if (inside) { /* gather_rows with the row and fraction found once */
+                const double *b = c->track_base + i * 9, *e = b + 9;
+                for (long m = 0; m < 9; m++) g[m] = (e[m] - b[m]) * f + b[m];
+            } else memcpy(g, c->track_base + (n + 1) * 9, sizeof g);
+            track_write(c, k, g, speed, accel);
+            if (ahead >= 0) prefetch_bytes(c->track_base + ahead * 9, sizeof(double) * 18);
+        }
+    }
+    return 1;
+}
+
 /* The mode shapes at the new position (shared) */
 static void mode_shapes(vbi_ctx *c, double position, double speed) {
     long nrows = c->nc * c->nw, nb = c->nb;
@@ -2228,7 +2267,8 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             loaded = 1; stepped = 0;
         }
         mode_shapes(c0, pos, v);
-        for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
+        if (L > 0 && !batch_track_state(cs, live, L, pos, v, accel))
+            for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
             s_inv_valid = vbi_refresh(c0) == 0;
             since = 0;

@@ -21,7 +21,7 @@ from vbi_core import ckernel
 from vbi_core.model import prepare
 from vbi_core.record import SampleBlock, _concat
 from vbi_core.runner import advance, run_loop
-from vbi_core.scenario import load_scenario
+from vbi_core.scenario import builtin_path, load_scenario
 from vbi_core.sinks import MemorySink, PeakTracker
 from vbi_core.vehicle_library import car_23dof, make_train, two_axle_sprung_mass
 
@@ -273,6 +273,41 @@ def test_lockstep_samples_of_a_mixed_train_equal_their_single_runs():
         for field in ref:
             _assert_close(field, data.data[field], ref[field], base.dt_s)
         for name, v in preps[s].stepper.peaks().items():
+            _assert_close(_peak_field(name), v, ref_peaks[name], base.dt_s)
+
+
+def test_lockstep_samples_on_track_tables_of_different_grids_equal_their_single_runs(tmp_path):
+    # a measured irregularity (its own range and grid) beside a spectral sample: the batch cannot find the
+    # track row once for both (batch_track_state) and takes each sample's own; each equals its single run
+    from vbi_core.lockstep import LockstepBatch
+
+    x = np.arange(-40.0, 260.0, 0.25)
+    rows = "\n".join(f"{v:.3f}, {2e-3 * np.sin(v / 7.0):.6e}, {1e-3 * np.cos(v / 11.0):.6e}" for v in x)
+    (tmp_path / "measured.csv").write_text("x_m, vertical_m, lateral_m\n" + rows + "\n")
+    text = builtin_path("train-simple-span").read_text()
+    head, _, _ = text.partition("[irregularity]")
+    (tmp_path / "measured.toml").write_text(head + '[irregularity]\nspectrum = "file"\nfile = "measured.csv"\n')
+    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
+    scs = [base.with_value("irregularity.seed", 31),
+           load_scenario(str(tmp_path / "measured.toml")).with_overrides(duration_s=1.0)]
+    preps = [prepare(sc) for sc in scs]
+    tables = [p.stepper._kernel.ctx for p in preps]
+    assert (tables[0].track_scale, tables[0].track_offset) != (tables[1].track_scale, tables[1].track_offset)
+    batch = LockstepBatch([p.stepper for p in preps])
+    batch.restart_peaks()
+    blocks = {s: [b] if b is not None else [] for s, b in enumerate(batch.capture())}
+    batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=preps[0].output_every,
+                  on_block=lambda s, b: blocks[s].append(b))
+    assert not batch.failures
+    for s, (sc, prep) in enumerate(zip(scs, preps)):
+        blocks[s].append(prep.stepper.recorder.flush())
+        data = blocks[s][0]
+        for b in blocks[s][1:]:
+            data = _concat(data, b)
+        ref, ref_peaks = _single_rows(sc)
+        for field in ref:
+            _assert_close(field, data.data[field], ref[field], base.dt_s)
+        for name, v in prep.stepper.peaks().items():
             _assert_close(_peak_field(name), v, ref_peaks[name], base.dt_s)
 
 
