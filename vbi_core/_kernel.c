@@ -376,10 +376,18 @@ static long bridge_runs(const vbi_ctx *c, long *run) {
     return m;
 }
 
-/* The track state of wheelset row k at x from the scenario's own irregularity table: (z, roll, y) ×
- * (value, d/dt, d²/dt²) by the chain rule for a wheel at `speed` with `accel` (Stepper._track_state;
- * without acceleration the numpy path scales by (1, V, V²), hence the two branches). */
-/* Wheelset row k's track state from its table values g (z, roll, y) × (s, s', s''), by the chain rule */
+/* The irregularity table's values (z, roll, y) × (s, s', s'') at fractional index t: rows i and i + 1 of the
+ * table itself, as the mode tables are read (the same numbers as its stored differences give, half the
+ * memory swept: each sample of a batch walks a table of its own); past the end its last row (the numpy step
+ * clamps so) */
+static void track_row(const vbi_ctx *c, double t, double g[9]) {
+    if (t < 0.0) t = 0.0;
+    if (t < (double)(c->track_n + 1)) gather_rows(c->track_base, 9, t, g);
+    else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof(double) * 9);
+}
+
+/* Wheelset row k's track state from its table values g, by the chain rule for a wheel at `speed` with `accel`
+ * (without acceleration the numpy path scales by (1, V, V²), hence the two branches) */
 static void track_write(vbi_ctx *c, long k, const double *g, double speed, double accel) {
     for (long comp = 0; comp < 3; comp++) {
         double *dst = c->track + (k * 3 + comp) * 3;
@@ -390,14 +398,11 @@ static void track_write(vbi_ctx *c, long k, const double *g, double speed, doubl
     }
 }
 
+/* The track state of wheelset row k at x from the scenario's own irregularity table: (z, roll, y) ×
+ * (value, d/dt, d²/dt²) (Stepper._track_state) */
 static void track_at(vbi_ctx *c, long k, double x, double speed, double accel) {
     double g[9];
-    /* rows i and i + 1 of the table itself, as the mode tables are read (the same numbers as its stored
-     * differences give, half the memory swept: each sample of a batch walks a table of its own) */
-    double t = x * c->track_scale + c->track_offset;
-    if (t < 0.0) t = 0.0;
-    if (t < (double)(c->track_n + 1)) gather_rows(c->track_base, 9, t, g);
-    else memcpy(g, c->track_base + (c->track_n + 1) * 9, sizeof g); /* past the end: its last row (the numpy step clamps so) */
+    track_row(c, x * c->track_scale + c->track_offset, g);
     track_write(c, k, g, speed, accel);
 }
 
@@ -1233,38 +1238,24 @@ static void wheelset_lanes(const vbi_ctx *c0, long slot, long P, int has_contact
     }
 }
 
-/* The wheel forces of wheelset k of car `car` for P columns at once (a lockstep batch's samples, or P = 1:
- * one run): λ = D u − r from u, r: (c i, P), the columns innermost; ci_p: (5, P), the wheelset's contact
- * inputs; into pq (4, P) as wheel_forces_lanes, every lane with the wheelset's constants. */
-static void wheel_forces_cols(const vbi_ctx *c0, const double *u, const double *r, long P, long car, long k, double v,
-                              int has_contact, const double *ci_p, double *restrict pq) {
-    long ni = c0->ni, slot = car * c0->nw + k;
-    const double *d = c0->d_ii + car * c0->d_stride, *U = u + car * ni * P, *R = r + car * ni * P;
-    double lam[3 * P], f11[P], f12[P], w[P], mask[P];
-    for (long a = 0; a < 3; a++) {
-        const double *da = d + (3 * k + a) * ni;
-        double *la = lam + a * P;
-        for (long t = 0; t < P; t++) la[t] = 0.0;
-        for (long b = 0; b < ni; b++) {
-            double e = da[b]; const double *ub = U + b * P;
-            _Pragma("omp simd")
-            for (long t = 0; t < P; t++) la[t] += e * ub[t];
-        }
-        const double *ra = R + (3 * k + a) * P;
-        for (long t = 0; t < P; t++) la[t] -= ra[t];
-    }
-    wheelset_lanes(c0, slot, P, has_contact, f11, f12, w, mask);
-    wheel_forces_lanes(c0, P, lam, ci_p, f11, f12, w, mask, v, has_contact, pq);
-}
-
-/* wheel_forces_cols for one run's own u, r and ci: the wheels' P (p) and Q (q), left then right (the
- * standalone FMU's entry; the time loop takes the whole train at once, train_wheel_forces) */
+/* The wheels' P (p) and Q (q), left then right, of wheelset k of car `car` from one run's own u, r and ci
+ * (λ = D u − r), as wheel_forces_lanes with one lane: the standalone FMU's entry; the time loop takes the
+ * whole train at once (train_wheel_forces), a lockstep batch its samples (batch_peaks) */
 #if defined(__GNUC__)
 __attribute__((unused))
 #endif
 static void wheel_forces(const vbi_ctx *c, long car, long k, double v, int has_contact, double p[2], double q[2]) {
-    double pq[4];
-    wheel_forces_cols(c, c->u, c->r, 1, car, k, v, has_contact, c->ci + (car * c->nw + k) * 5, pq);
+    long ni = c->ni, slot = car * c->nw + k;
+    const double *d = c->d_ii + car * c->d_stride, *u = c->u + car * ni, *r = c->r + car * ni;
+    double lam[3], f11, f12, w, mask, pq[4];
+    for (long a = 0; a < 3; a++) {
+        const double *da = d + (3 * k + a) * ni;
+        double la = 0.0;
+        for (long b = 0; b < ni; b++) la += da[b] * u[b];
+        lam[a] = la - r[3 * k + a];
+    }
+    wheelset_lanes(c, slot, 1, has_contact, &f11, &f12, &w, &mask);
+    wheel_forces_lanes(c, 1, lam, c->ci + slot * 5, &f11, &f12, &w, &mask, v, has_contact, pq);
     p[0] = pq[0]; p[1] = pq[1]; q[0] = pq[2]; q[1] = pq[3];
 }
 
@@ -1845,7 +1836,7 @@ static void track_state(vbi_ctx *c, double position, double speed, double accel)
 }
 
 /* track_state for the live samples of a batch whose tables share one grid (the same wheel positions, so the
- * same table row and fraction for every sample: found once per wheelset), sample after sample within it;
+ * same table index and look-ahead row for every sample: found once per wheelset), sample after sample within it;
  * each sample's numbers as track_at's.  Returns 0 (nothing done) where the grids differ. */
 static int batch_track_state(vbi_ctx **cs, const long *live, long L, double position, double speed, double accel) {
     const vbi_ctx *c0 = cs[live[0]];
@@ -1858,19 +1849,12 @@ static int batch_track_state(vbi_ctx **cs, const long *live, long L, double posi
     for (long k = 0; k < nrows; k++) {
         double x = position + c0->offsets[k];
         double t = x * c0->track_scale + c0->track_offset;
-        if (t < 0.0) t = 0.0;
-        int inside = t < (double)(n + 1);
-        long i = (long)t;
-        double f = t - (double)i;
         double ta = (x + speed * VBI_LOOKAHEAD_S) * c0->track_scale + c0->track_offset;
         long ahead = ta > 0.0 && ta < (double)(n + 1) ? (long)ta : -1;
         for (long j = 0; j < L; j++) {
             vbi_ctx *c = cs[live[j]];
             double g[9];
-            if (inside) { /* gather_rows with the row and fraction found once */
-                const double *b = c->track_base + i * 9, *e = b + 9;
-                for (long m = 0; m < 9; m++) g[m] = (e[m] - b[m]) * f + b[m];
-            } else memcpy(g, c->track_base + (n + 1) * 9, sizeof g);
+            track_row(c, t, g);
             track_write(c, k, g, speed, accel);
             if (ahead >= 0) prefetch_bytes(c->track_base + ahead * 9, sizeof(double) * 18);
         }
@@ -2034,7 +2018,7 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
         const double *ay = bw->SP + ((car * nf + (sy >= 0 ? sy : 0)) * 3 + 2) * P;
         const double *az = bw->SP + ((car * nf + (sz >= 0 ? sz : 0)) * 3 + 2) * P;
         for (long j = 0; j < L; j++) if (!codes_step[j]) fold_carbody(cs[live[j]], car, az[j], ay[j]);
-        /* the car's interface forces λ = D u − r as one panel product (the sums of wheel_forces_cols, in its order) */
+        /* the car's interface forces λ = D u − r as one panel product */
         memset(lam, 0, sizeof(double) * ni * P);
         bmm(bw, ni, 0, ni, 0, c0->d_ii + car * c0->d_stride, ni, 1, bw->U + car * ni * P, P, lam, P, P);
         for (long t = 0; t < ni * P; t++) lam[t] -= bw->R[car * ni * P + t];
