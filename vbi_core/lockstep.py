@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import time
+from contextlib import ExitStack
 
 import numpy as np
 
@@ -162,7 +163,7 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
     its :class:`~vbi_core.runner.RunResult` or the :class:`SimulationError` it failed with."""
     from .assessment import assessment_sink
     from .runner import BLOCK_STEPS, RunResult, _emit, speeds_at
-    from .sinks import MemorySink, PeakTracker, reads_wheel_forces, summary_dict
+    from .sinks import MemorySink, PeakTracker, summary_dict
 
     batch = LockstepBatch([p.stepper for p in preps])
     n = len(preps)
@@ -177,8 +178,6 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
         for sink in (peaks[s], *full[s], *outputs[s]):
             sink.open(p.meta)
     capture_every = 1 if any(full) else every
-    for s, p in enumerate(preps):  # the wheel–rail inputs copied every captured step only where a sink reads them
-        p.stepper.recorder.capture_wheels(reads_wheel_forces([*full[s], *outputs[s]]))
     phases = [0] * n
 
     def on_block(s: int, block) -> None:
@@ -189,24 +188,26 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
                 sink.write_block(block)
 
     t0 = time.perf_counter()
-    batch.restart_peaks()
-    for s, block in enumerate(batch.capture()):
-        if block is not None:
-            on_block(s, block)
-    for k0 in range(0, n_steps, BLOCK_STEPS):
-        m = min(BLOCK_STEPS, n_steps - k0)
-        batch.advance(sc.dt_s, speeds_at(sc, k0 + 1, m), every=capture_every, phase=k0, on_block=on_block)
-        if len(batch.failures) == n:
-            break
-    wall = (time.perf_counter() - t0) / n
+    with ExitStack() as lean:  # the wheel–rail inputs copied every captured step only where a sink reads them
+        for s, p in enumerate(preps):
+            lean.enter_context(p.stepper.recorder.capturing_for([*full[s], *outputs[s]]))
+        batch.restart_peaks()
+        for s, block in enumerate(batch.capture()):
+            if block is not None:
+                on_block(s, block)
+        for k0 in range(0, n_steps, BLOCK_STEPS):
+            m = min(BLOCK_STEPS, n_steps - k0)
+            batch.advance(sc.dt_s, speeds_at(sc, k0 + 1, m), every=capture_every, phase=k0, on_block=on_block)
+            if len(batch.failures) == n:
+                break
+        wall = (time.perf_counter() - t0) / n
+        last = {s: p.stepper.recorder.flush() for s, p in enumerate(preps) if s not in batch.failures}
     results = []
     for s, p in enumerate(preps):
         ok = s not in batch.failures
         if ok:
-            block = p.stepper.recorder.flush()
-            if block is not None:
-                on_block(s, block)
-            p.stepper.recorder.capture_wheels(True)  # the recorder's default for whoever steps it next
+            if last[s] is not None:
+                on_block(s, last[s])
             peaks[s].merge(p.stepper.peaks())
         for sink in (*outputs[s], *full[s], peaks[s]):
             sink.close(ok)

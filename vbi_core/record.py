@@ -9,6 +9,7 @@ arrays, NetCDF, MCAP, Rerun and ROS 2 outputs are all made from these.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -176,10 +177,16 @@ class Recorder:
         """Whether the blocks carry the wheel–rail forces (:data:`WHEEL_FIELDS`)."""
         return self._rows.wheels
 
-    @property
-    def pending(self) -> int:
-        """Captured rows not yet handed out in a block."""
-        return self._rows.n
+    @contextmanager
+    def capturing_for(self, sinks):
+        """Within: capture the wheel–rail forces' inputs only if one of ``sinks`` may read a wheel
+        force (:func:`reads_wheel_forces`); after, the default again (unless rows wait: a failed run)."""
+        self.capture_wheels(reads_wheel_forces(sinks))
+        try:
+            yield self
+        finally:
+            if not self._rows.n:
+                self.capture_wheels(True)
 
     def capture_wheels(self, on: bool) -> None:
         """Capture the wheel–rail forces' inputs (the default) or not: a run whose sinks read
@@ -340,6 +347,12 @@ class Recorder:
 #: the fields that need the contact evaluation (the costly part of a block's responses)
 WHEEL_FIELDS = ("wheel_vertical_N", "wheel_lateral_N", "wheelset_relative_lateral_m")
 _BASE_FIELDS = tuple(f for f in SAMPLE_FIELDS if f not in WHEEL_FIELDS)
+
+
+def reads_wheel_forces(sinks) -> bool:
+    """Whether any of ``sinks`` may read a field of :data:`WHEEL_FIELDS` (a sink's ``FIELDS``: the Sample
+    fields it reads, None for any: vbi_core.sinks.Sink)."""
+    return any(getattr(s, "FIELDS", None) is None or set(s.FIELDS) & set(WHEEL_FIELDS) for s in sinks)
 
 
 class _LazyFields(Mapping):

@@ -14,7 +14,7 @@ import numpy as np
 from .assessment import assessment_sink
 from .model import Prepared, prepare
 from .scenario import Scenario
-from .sinks import MemorySink, PeakTracker, Sink, reads_wheel_forces, summary_dict
+from .sinks import MemorySink, PeakTracker, Sink, summary_dict
 
 __all__ = ["Prepared", "prepare", "simulate", "run_loop", "advance", "speeds_at", "RunResult", "Progress",
            "write_json_atomic"]
@@ -109,8 +109,6 @@ def run_loop(stepper, recorder, sc: Scenario, n_steps: int, full_rate: list[Sink
         if native:
             stepper.restart_peaks()
             capture_every = 1 if full_rate else every
-            # the wheel–rail inputs are copied every captured step only where a sink reads them
-            recorder.capture_wheels(reads_wheel_forces([*full_rate, *outputs]))
             phase = 0
 
             def on_block(block):
@@ -121,16 +119,18 @@ def run_loop(stepper, recorder, sc: Scenario, n_steps: int, full_rate: list[Sink
                     for s in outputs:
                         s.write_block(block)
 
-            first = recorder.capture()  # the run's first instant
-            if first is not None:
-                on_block(first)
-            for k0 in range(0, n_steps, BLOCK_STEPS):
-                m = min(BLOCK_STEPS, n_steps - k0)
-                recorder.advance(dt, speeds_at(sc, k0 + 1, m), every=capture_every, phase=k0, on_block=on_block)
-                bar.update(k0 + m)
-            block = recorder.flush()
-            if block is not None:
-                on_block(block)
+            # the wheel–rail inputs are copied every captured step only where a sink reads them
+            with recorder.capturing_for([*full_rate, *outputs]):
+                first = recorder.capture()  # the run's first instant
+                if first is not None:
+                    on_block(first)
+                for k0 in range(0, n_steps, BLOCK_STEPS):
+                    m = min(BLOCK_STEPS, n_steps - k0)
+                    recorder.advance(dt, speeds_at(sc, k0 + 1, m), every=capture_every, phase=k0, on_block=on_block)
+                    bar.update(k0 + m)
+                block = recorder.flush()
+                if block is not None:
+                    on_block(block)
             for s in peak_sinks:
                 s.merge(stepper.peaks())
         else:
@@ -148,8 +148,6 @@ def run_loop(stepper, recorder, sc: Scenario, n_steps: int, full_rate: list[Sink
         ok = True
     finally:
         wall = time.perf_counter() - t0
-        if native and not recorder.pending:
-            recorder.capture_wheels(True)  # the recorder's default for whoever steps it next
         bar.finish()
         for s in (*outputs, *full_rate, *peak_sinks):
             s.close(ok)

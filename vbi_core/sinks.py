@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bridge.modal import ModalBridge
-from .record import SAMPLE_FIELDS, WHEEL_FIELDS, Sample, SampleBlock
+from .record import SAMPLE_FIELDS, Sample, SampleBlock
 
 SAMPLE_ARRAYS = tuple(f for f in SAMPLE_FIELDS if f not in ("time_s", "position_m", "speed_m_s"))
 
@@ -49,7 +49,7 @@ class Sink:
     ``write_block`` (a decimated block of samples, time along axis 0)."""
 
     #: the Sample fields it reads (None: any); a run whose sinks read no wheel force does not
-    #: capture the wheel–rail inputs (:func:`reads_wheel_forces`)
+    #: capture the wheel–rail inputs (vbi_core.record.reads_wheel_forces)
     FIELDS: tuple | None = None
 
     def open(self, meta: RunMeta) -> None:
@@ -64,11 +64,6 @@ class Sink:
 
     def close(self, ok: bool) -> None:
         pass
-
-
-def reads_wheel_forces(sinks) -> bool:
-    """Whether any of ``sinks`` may read a field of :data:`vbi_core.record.WHEEL_FIELDS`."""
-    return any(s.FIELDS is None or set(s.FIELDS) & set(WHEEL_FIELDS) for s in sinks)
 
 
 class MemorySink(Sink):
