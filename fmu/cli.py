@@ -34,4 +34,3 @@ def run_cli(args) -> int:
     print(f"wrote {path} (FMI {version}.0 {kind}co-simulation, {size_kib:.0f} KiB); inputs speed_m_s and "
           f"irregularity_*_m, see docs/fmu.md")
     return 0
-

@@ -215,100 +215,70 @@ def _single_rows(sc, train=None):
     return data.data, st.peaks()
 
 
-@pytest.mark.parametrize("n_samples", [3, 11])
-def test_lockstep_samples_equal_their_single_runs(n_samples):
-    # 3 samples: one panel of 4 columns; 11: two panels of 8 (16 columns, 5 of them padding), every product's
-    # panel code at its widest
+def _lockstep_equals_single_runs(scs, train=None, check=None) -> list:
+    """Run ``scs`` as one lockstep batch and hold the samples ``check`` (default all) to their single runs,
+    every output field and every peak; returns the steppers."""
     from vbi_core.lockstep import LockstepBatch
 
-    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
-    scs = [base.with_value("irregularity.seed", 11), base.with_value("irregularity.seed", 12),
-           base.with_value("irregularity.spectrum", "FRA5").with_value("irregularity.seed", 13)]
-    scs += [base.with_value("irregularity.seed", 14 + k) for k in range(n_samples - 3)]
-    preps = [prepare(sc) for sc in scs]
-    batch = LockstepBatch([p.stepper for p in preps])
-    batch.restart_peaks()
-    blocks = {s: [b] if b is not None else [] for s, b in enumerate(batch.capture())}
-    batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=preps[0].output_every,
-                  on_block=lambda s, b: blocks[s].append(b))
-    assert not batch.failures
-    for s, (sc, prep) in enumerate(zip(scs, preps)):
-        blocks[s].append(prep.stepper.recorder.flush())
-        data = blocks[s][0]
-        for b in blocks[s][1:]:
-            data = _concat(data, b)
-        ref, ref_peaks = _single_rows(sc)
-        for field in ref:
-            _assert_close(field, data.data[field], ref[field], base.dt_s)
-        for name, v in prep.stepper.peaks().items():
-            _assert_close(_peak_field(name), v, ref_peaks[name], base.dt_s)
-    # the samples differ (their irregularities do): the comparison is not trivial
-    a, b = (np.asarray(x.wheel_lateral_N) for x in (preps[0].stepper.sample(), preps[1].stepper.sample()))
-    assert np.nanmax(np.abs(a - b)) > 1.0
-
-
-def test_lockstep_samples_of_a_mixed_train_equal_their_single_runs():
-    # cars of different types (each its own condensed matrices) and 5 samples: the batch's products run car by
-    # car with per-car matrices, over 8 columns of which 3 are padding
-    from vbi_core.lockstep import LockstepBatch
-
-    stiff = car_23dof({"k2z": 2.0e5}, name="stiff-car")
-    wagon = two_axle_sprung_mass(3.0e4, 1.0e6, 2.0e6, 5.0e4, 8.0, name="wagon")
-    train = make_train([car_23dof(), wagon, stiff, car_23dof()])
-    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
-    scs = [base.with_value("irregularity.seed", 21 + s) for s in range(5)]
     preps = [prepare(sc, train=train) for sc in scs]
     batch = LockstepBatch([p.stepper for p in preps])
     batch.restart_peaks()
     blocks = {s: [b] if b is not None else [] for s, b in enumerate(batch.capture())}
-    batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=preps[0].output_every,
+    dt = scs[0].dt_s
+    batch.advance(dt, np.full(preps[0].n_steps, scs[0].speed_at(0.0)), every=preps[0].output_every,
                   on_block=lambda s, b: blocks[s].append(b))
     assert not batch.failures
-    for s in (0, 4):
+    for s in range(len(scs)) if check is None else check:
         blocks[s].append(preps[s].stepper.recorder.flush())
         data = blocks[s][0]
         for b in blocks[s][1:]:
             data = _concat(data, b)
         ref, ref_peaks = _single_rows(scs[s], train=train)
         for field in ref:
-            _assert_close(field, data.data[field], ref[field], base.dt_s)
+            _assert_close(field, data.data[field], ref[field], dt)
         for name, v in preps[s].stepper.peaks().items():
-            _assert_close(_peak_field(name), v, ref_peaks[name], base.dt_s)
+            _assert_close(_peak_field(name), v, ref_peaks[name], dt)
+    return [p.stepper for p in preps]
+
+
+@pytest.mark.parametrize("n_samples", [3, 11])
+def test_lockstep_samples_equal_their_single_runs(n_samples):
+    # 3 samples: one panel of 4 columns; 11: two panels of 8 (16 columns, 5 of them padding), every product's
+    # panel code at its widest
+    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
+    scs = [base.with_value("irregularity.seed", 11), base.with_value("irregularity.seed", 12),
+           base.with_value("irregularity.spectrum", "FRA5").with_value("irregularity.seed", 13)]
+    scs += [base.with_value("irregularity.seed", 14 + k) for k in range(n_samples - 3)]
+    steppers = _lockstep_equals_single_runs(scs)
+    # the samples differ (their irregularities do): the comparison is not trivial
+    a, b = (np.asarray(st.sample().wheel_lateral_N) for st in steppers[:2])
+    assert np.nanmax(np.abs(a - b)) > 1.0
+
+
+def test_lockstep_samples_of_a_mixed_train_equal_their_single_runs():
+    # cars of different types (each its own condensed matrices) and 5 samples: the batch's products run car by
+    # car with per-car matrices, over 8 columns of which 3 are padding
+    stiff = car_23dof({"k2z": 2.0e5}, name="stiff-car")
+    wagon = two_axle_sprung_mass(3.0e4, 1.0e6, 2.0e6, 5.0e4, 8.0, name="wagon")
+    train = make_train([car_23dof(), wagon, stiff, car_23dof()])
+    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
+    _lockstep_equals_single_runs([base.with_value("irregularity.seed", 21 + s) for s in range(5)], train=train,
+                                 check=(0, 4))
 
 
 def test_lockstep_samples_on_track_tables_of_different_grids_equal_their_single_runs(tmp_path):
     # a measured irregularity (its own range and grid) beside a spectral sample: the batch cannot find the
     # track row once for both (batch_track_state) and takes each sample's own; each equals its single run
-    from vbi_core.lockstep import LockstepBatch
-
     x = np.arange(-40.0, 260.0, 0.25)
     rows = "\n".join(f"{v:.3f}, {2e-3 * np.sin(v / 7.0):.6e}, {1e-3 * np.cos(v / 11.0):.6e}" for v in x)
     (tmp_path / "measured.csv").write_text("x_m, vertical_m, lateral_m\n" + rows + "\n")
-    text = builtin_path("train-simple-span").read_text()
-    head, _, _ = text.partition("[irregularity]")
+    head, _, _ = builtin_path("train-simple-span").read_text().partition("[irregularity]")
     (tmp_path / "measured.toml").write_text(head + '[irregularity]\nspectrum = "file"\nfile = "measured.csv"\n')
-    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
-    scs = [base.with_value("irregularity.seed", 31),
+    scs = [load_scenario("train-simple-span").with_overrides(duration_s=1.0).with_value("irregularity.seed", 31),
            load_scenario(str(tmp_path / "measured.toml")).with_overrides(duration_s=1.0)]
-    preps = [prepare(sc) for sc in scs]
-    tables = [p.stepper._kernel.ctx for p in preps]
-    assert (tables[0].track_scale, tables[0].track_offset) != (tables[1].track_scale, tables[1].track_offset)
-    batch = LockstepBatch([p.stepper for p in preps])
-    batch.restart_peaks()
-    blocks = {s: [b] if b is not None else [] for s, b in enumerate(batch.capture())}
-    batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=preps[0].output_every,
-                  on_block=lambda s, b: blocks[s].append(b))
-    assert not batch.failures
-    for s, (sc, prep) in enumerate(zip(scs, preps)):
-        blocks[s].append(prep.stepper.recorder.flush())
-        data = blocks[s][0]
-        for b in blocks[s][1:]:
-            data = _concat(data, b)
-        ref, ref_peaks = _single_rows(sc)
-        for field in ref:
-            _assert_close(field, data.data[field], ref[field], base.dt_s)
-        for name, v in prep.stepper.peaks().items():
-            _assert_close(_peak_field(name), v, ref_peaks[name], base.dt_s)
+    steppers = _lockstep_equals_single_runs(scs)
+    a, b = (st._kernel.ctx for st in steppers)
+    assert (a.track_scale, a.track_offset) != (b.track_scale, b.track_offset)  # the grids do differ
 
 
 def test_a_failing_lockstep_sample_stops_alone():
