@@ -36,6 +36,7 @@ from pathlib import Path
 from vbi_core import ckernel
 from vbi_core.contract import CapabilityError
 from vbi_core.errors import ScenarioError, VbiError
+from vbi_core.interrupts import signals_held, uninterrupted
 
 HERE = Path(__file__).resolve().parent
 ENGINE = HERE / "engine.py"
@@ -208,15 +209,20 @@ def _run_builder(fmi_version: str, stage: Path, script: Path, project_files: lis
             made = FmuBuilder.build_FMU(script, dest=build_dir, project_files=project_files, **options)
         made = _add_guard(Path(made), build_dir, fmi_version)
         out.parent.mkdir(parents=True, exist_ok=True)
-        # a private temporary beside the target (no name to plant a link at), moved into place when complete
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
+        # a private temporary beside the target (no name to plant a link at), moved into place when complete;
+        # created and removed with SIGINT/SIGTERM held, so that no interrupt falls between its creation and the
+        # clean-up that knows of it (an interrupt while it is copied abandons it)
+        tmp = None
         try:
+            with signals_held():  # a signal noted here is raised on leaving, inside the try: tmp is known
+                fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
             with os.fdopen(fd, "wb") as dst, open(made, "rb") as src:
                 shutil.copyfileobj(src, dst)
             os.chmod(tmp, 0o644)
             os.replace(tmp, out)
         finally:
-            Path(tmp).unlink(missing_ok=True)
+            if tmp is not None:
+                uninterrupted(lambda: Path(tmp).unlink(missing_ok=True))
     finally:
         # the builders import the script (and leave its folder on sys.path): undo that
         sys.path[:] = saved_path

@@ -135,23 +135,22 @@ def run_cli(args) -> int:
     from vbi_core.detailed.compare import compare_models
     from vbi_core.scenario import load_scenario
 
-    from .outputs import OutputUnit, interruptible
+    from .outputs import OutputUnit
 
     sc = load_scenario(args.scenario).with_overrides(duration_s=getattr(args, "duration", None))
     inputs = [p for _, p in sc.referenced_files()] + ([Path(sc.source)] if Path(sc.source).is_file() else [])
     # the outputs are one unit, committed when complete (vbi_cli/outputs.py); --out is checked before the run
     unit = OutputUnit(args.out, inputs=inputs, own=("comparison.json", "comparison.md"), own_suffixes=(".png",))
-    unit.check()
-    with interruptible():
-        with unit:
-            cmp_ = compare_models(sc, progress=not getattr(args, "quiet", False), log=print)
-            lines = table_lines(cmp_)
-            with open(unit.stage / "comparison.json", "w") as fh:
-                json.dump(_json_safe(cmp_.as_dict()), fh, indent=2)
-                fh.write("\n")
-            (unit.stage / "comparison.md").write_text("\n".join(lines) + "\n")
-            plot_comparison(cmp_, unit.stage)
-            unit.commit()
+    unit.check()  # SIGTERM abandons the unit like SIGINT (vbi_cli.main installs the handlers)
+    with unit:
+        cmp_ = compare_models(sc, progress=not getattr(args, "quiet", False), log=print)
+        lines = table_lines(cmp_)
+        with open(unit.stage / "comparison.json", "w") as fh:
+            json.dump(_json_safe(cmp_.as_dict()), fh, indent=2)
+            fh.write("\n")
+        (unit.stage / "comparison.md").write_text("\n".join(lines) + "\n")
+        plot_comparison(cmp_, unit.stage)
+        unit.commit()
     out = args.out
     for line in lines[2:]:
         print(line)

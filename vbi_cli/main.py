@@ -104,13 +104,24 @@ def _single_threaded_blas() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     _single_threaded_blas()
+    from vbi_core.interrupts import install_signal_handlers
+
+    # every command: SIGTERM like SIGINT, so that a command's clean-ups (its temporaries) run before it ends
+    restore = install_signal_handlers()
+    try:
+        return _dispatch(argv)
+    finally:
+        restore()
+
+
+def _dispatch(argv: list[str] | None) -> int:
     args = None
     try:
         args = _parser().parse_args(argv)
         if args.command == "scenarios":
             return _cmd_scenarios()
         if args.command == "run":
-            return _cmd_run(args)
+            return _cmd_run(args)  # SIGTERM abandons the run, --out left as it was (main's handlers)
         if args.command == "modes":
             from .modes import run_modes
 
@@ -203,16 +214,6 @@ def _cmd_scenarios() -> int:
 
 
 def _cmd_run(args) -> int:
-    from .outputs import install_signal_handlers
-
-    restore = install_signal_handlers()  # SIGTERM like SIGINT: the run is abandoned, --out left as it was
-    try:
-        return _run(args)
-    finally:
-        restore()
-
-
-def _run(args) -> int:
     from vbi_core.model import prepare
     from vbi_core.netcdf_out import write_netcdf
     from vbi_core.runner import simulate, write_json_atomic

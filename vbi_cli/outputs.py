@@ -44,106 +44,23 @@ import hashlib
 import json
 import os
 import shutil
-import signal
 import stat
 import tempfile
 import uuid
 from pathlib import Path
 
 from vbi_core.errors import VbiError
+from vbi_core.interrupts import Terminated, install_signal_handlers, interruptible
+from vbi_core.interrupts import signals_held as _signals_held
+from vbi_core.interrupts import uninterrupted as _uninterrupted
 
 MARKER = "complete.json"
 STAGE_TAG = ".vbi-stage-"
 LOCK_TAG = ".vbi-lock"
 RUN_FILES = ("summary.json", "histories.nc", MARKER, "report.html")  # report.html: vbi report DIR (issue 15)
 FOLDER_RECORDINGS = ("--rosbag",)
-_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 __all__ = ["OutputUnit", "check_outputs", "Terminated", "MARKER", "install_signal_handlers", "interruptible"]
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised like SIGINT's KeyboardInterrupt so that every ``finally`` cleans up."""
-
-
-#: the signal handlers' state: inside a critical section (a commit, a clean-up) a signal is
-#: only noted, and raised when the section ends
-_CRITICAL = {"depth": 0, "pending": None}
-
-
-def _raise_for(signum) -> None:
-    for s in _SIGNALS:
-        signal.signal(s, signal.SIG_IGN)  # a second signal during the clean-up of the first is ignored
-    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-
-
-def install_signal_handlers():
-    """SIGINT and SIGTERM raise (KeyboardInterrupt, Terminated) — except inside a
-    critical section (:func:`_signals_held`), where they are raised at its end;
-    a second signal during the clean-up of the first is ignored so the clean-up
-    completes.  Returns the call that restores the previous handlers (a no-op
-    off the main thread)."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-
-    def handler(signum, frame):
-        if _CRITICAL["depth"]:
-            _CRITICAL["pending"] = signum
-            return
-        _raise_for(signum)
-
-    old = {s: signal.getsignal(s) for s in _SIGNALS}
-    for s in _SIGNALS:
-        signal.signal(s, handler)
-
-    def restore():
-        for s, h in old.items():
-            signal.signal(s, h if h is not None else signal.SIG_DFL)
-        _CRITICAL["pending"] = None
-
-    return restore
-
-
-@contextlib.contextmanager
-def interruptible():
-    """Inside, SIGTERM is handled like SIGINT (see :func:`install_signal_handlers`)."""
-    restore = install_signal_handlers()
-    try:
-        yield
-    finally:
-        restore()
-
-
-@contextlib.contextmanager
-def _signals_held():
-    """A critical section: SIGINT/SIGTERM are blocked and, should their Python
-    handler run inside anyway (Python runs handlers between bytecodes, so a signal
-    that arrived just before the block is handled just after it), only noted; a
-    noted signal is raised on leaving."""
-    _CRITICAL["depth"] += 1
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-        _CRITICAL["depth"] -= 1
-        if not _CRITICAL["depth"] and _CRITICAL["pending"] is not None:
-            signum, _CRITICAL["pending"] = _CRITICAL["pending"], None
-            _raise_for(signum)
-
-
-def _uninterrupted(cleanup) -> None:
-    """Run ``cleanup`` to its end: a signal that was already on its way when the
-    signals were held (Python runs handlers between bytecodes) starts it again."""
-    while True:
-        try:
-            with _signals_held():
-                cleanup()
-            return
-        except KeyboardInterrupt:
-            continue
 
 
 # ------------------------------------------------------------------ atomic exchange of two paths

@@ -98,3 +98,27 @@ def test_an_interrupt_that_breaks_a_clean_up_is_still_an_interrupt(monkeypatch, 
     monkeypatch.setattr(cli, "build_bridge_fmu", failing_build)
     assert main(argv) == 2
     assert "cannot write" in capsys.readouterr().err
+
+
+@pytest.mark.requires("pythonfmu")
+def test_a_signal_just_after_the_temporary_is_made_leaves_no_temporary(monkeypatch, tmp_path, capsys):
+    # the window the random faults above hit once in a while: SIGTERM right as the FMU's temporary is created,
+    # before the code that removes it is reached; with the signals held there, the build ends as terminated
+    # (143) and leaves nothing but what was there
+    import os
+    import tempfile
+
+    from vbi_cli.main import main
+
+    real = tempfile.mkstemp
+
+    def mkstemp_then_signal(*args, **kwargs):
+        made = real(*args, **kwargs)
+        if str(kwargs.get("prefix", "")).startswith(".m.fmu."):
+            os.kill(os.getpid(), signal.SIGTERM)
+        return made
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp_then_signal)
+    assert main(["fmu", "build", SCENARIOS[0], "--out", str(tmp_path / "m.fmu")]) == 143
+    assert "terminated" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
