@@ -170,8 +170,11 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     _pin_one_core()
     reps = 3 if quick else 5
     out = []
+    from campaigns.batch import MAX_BATCH
+
     print(f"\nthe time loop on one core of: {cs.machine()}")
-    r = cs.interleaved_us_per_step("paper-2014", samples=8, steps=1500 if quick else 3000, repeats=reps + 2)
+    # the lockstep batch of the size vbi campaign forms by default
+    r = cs.interleaved_us_per_step("paper-2014", samples=MAX_BATCH, steps=1500 if quick else 3000, repeats=reps + 2)
     print(f"  paper-2014 ({r['unknowns']} unknowns): naive yardstick {r['yardstick_us_per_step']:.0f} us/step, "
           f"time loop {r['time_loop_us_per_step']:.1f} us/step (output rows and peaks from the kernel): "
           f"{r['ratio_yardstick_over_time_loop']:.0f}x (goal >= 50x)")
@@ -180,8 +183,6 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     print(f"  fastest repeats (a quiet core): yardstick {r['best_yardstick_us_per_step']:.0f}, time loop "
           f"{r['best_time_loop_us_per_step']:.1f}, lockstep {r['best_lockstep_us_per_sample_step']:.1f} us/step")
     out.append({"benchmark": "time loop, yardstick, lockstep", "machine": cs.machine(), **r})
-    from campaigns.batch import MAX_BATCH
-
     # batches of the size vbi campaign forms for a campaign of many crossings
     c = cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else MAX_BATCH)
     print(f"  montecarlo-paper-2014 crossings ({c['crossing_steps']} steps, rows as the campaign writes them) "
