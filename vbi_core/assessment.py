@@ -76,6 +76,7 @@ exactly the single-harmonic formula.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -217,17 +218,62 @@ def sperling_from_histories(records: list, dt_s: float, directions: list, band_h
     """:func:`sperling_from_history` of each record (``directions[i]`` that of ``records[i]``).
 
     The records of one length (after dropping their non-finite values) are transformed in one
-    2-D call, about a third cheaper per record than one by one: pocketfft runs the same plan,
-    operation by operation, on each row of a batch as on a single record, so each spectrum is
-    the single record's to the bit (checked, rows and remainders of any batch size)."""
+    2-D call, and only the DFT lines in the band are formed (:func:`rfft_lines`): pocketfft
+    runs the same plan, operation by operation, on each row of a batch as on a single record,
+    so each record's index is the same with any other records beside it (checked)."""
     finite = [_centred(a) for a in records]
     out = [float("nan")] * len(records)
     for n, rows in _by_length(finite).items():
-        spectra = _fft().rfft(np.stack([finite[i] for i in rows]), axis=-1)
         f = np.fft.rfftfreq(n, dt_s)
-        sel = (f >= band_hz[0]) & (f <= band_hz[1])
+        lines = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
+        spectra = rfft_lines(np.stack([finite[i] for i in rows]), lines)
         for i, x in zip(rows, spectra):
-            out[i] = _sperling_of_spectrum(x, n, f, sel, directions[i])
+            out[i] = _sperling_of_lines(x, n, lines, f[lines], directions[i])
+    return out
+
+
+def rfft_lines(x: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """``rfft(x, axis=-1)[..., lines]`` (lines ascending, within 0..n/2).
+
+    A crossing's record length often has a large prime factor (20 675 = 5² · 827, 20 674 =
+    2 · 10 337), for which pocketfft's real transform runs a generic radix or Bluestein at the
+    full length.  Sperling needs only the lines of its band (~8 % of them at 1 kHz): for such a
+    length they are formed as one chirp-z transform over the band (Bluestein restricted to the
+    lines wanted: a convolution of length n + M − 1 by FFT, 0.66× the time for 16 records of
+    20 675 values), its chirps from phases reduced exactly in integers so the lines stay the
+    plain transform's to round-off (a test holds them to 1e-12 of the largest)."""
+    x = np.asarray(x, float)
+    n = x.shape[-1]
+    lines = np.asarray(lines, dtype=np.int64)
+    fft = _fft()
+    if lines.size == 0 or fft.next_fast_len(n, real=True) == n or 4 * lines.size > n:
+        return fft.rfft(x, axis=-1)[..., lines]
+    k0, m = int(lines[0]), int(lines[-1] - lines[0] + 1)
+    pre, kernel_hat, post = _band_chirps(n, k0, m)
+    y = fft.fft(x * pre, n=kernel_hat.size, axis=-1)
+    y *= kernel_hat
+    y = fft.ifft(y, axis=-1, overwrite_x=True)
+    return (y[..., n - 1:n - 1 + m] * post)[..., lines - k0]
+
+
+@functools.lru_cache(maxsize=8)
+def _band_chirps(n: int, k0: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chirp-z factors of lines k0 .. k0 + m − 1 of an n-point DFT: ``X_k = W^{k²/2} Σ_j
+    (x_j W^{j²/2}) W^{-(k-j)²/2}``, W = e^{-2πi/n} (jk = (j² + k² − (k − j)²) / 2); the same
+    for every record of this length and band (a campaign's crossings), so kept."""
+    from scipy import fft
+
+    def chirp(s):  # W^{s²/2} = exp(-iπ s²/n), s² reduced mod 2n in integers (exact)
+        s = np.asarray(s, dtype=np.int64)
+        return np.exp(-1j * np.pi * ((s * s) % (2 * n)) / n)
+
+    length = fft.next_fast_len(n + m - 1)
+    lags = np.arange(k0 - n + 1, k0 + m)  # k − j over the band and the record
+    kernel = np.zeros(length, complex)
+    kernel[:lags.size] = np.conj(chirp(lags))
+    out = chirp(np.arange(n)), fft.fft(kernel), chirp(k0 + np.arange(m))
+    for a in out:
+        a.setflags(write=False)
     return out
 
 
@@ -247,12 +293,12 @@ def _by_length(records: list) -> dict[int, list[int]]:
     return groups
 
 
-def _sperling_of_spectrum(x: np.ndarray, n: int, f: np.ndarray, sel: np.ndarray, direction: str) -> float:
-    """W of a record of n values from its rfft ``x`` (lines ``f``, ``sel`` those in the band)."""
+def _sperling_of_lines(x: np.ndarray, n: int, lines: np.ndarray, f: np.ndarray, direction: str) -> float:
+    """W of a record of n values from its DFT lines ``x`` (at indices ``lines``, frequencies ``f``)."""
     amp = 2.0 * np.abs(x) / n
     if n % 2 == 0:
-        amp[-1] *= 0.5  # the Nyquist line is not doubled
-    return sperling_index(amp[sel], f[sel], direction)
+        amp[lines == n // 2] *= 0.5  # the Nyquist line is not doubled
+    return sperling_index(amp, f, direction)
 
 
 # ----------------------------------------------------------------------------- deck acceleration
@@ -280,14 +326,16 @@ def deck_cutoff_hz(modes: list[dict]) -> tuple[float, float, float]:
 
 def lowpass_fft(x, dt_s: float, f_cut_hz: float, axis: int = 0) -> np.ndarray:
     """Ideal (brick-wall) zero-phase low-pass: keeps the Fourier components up to
-    ``f_cut_hz``; the record is zero-padded to twice its length so the ends do
-    not wrap onto each other."""
+    ``f_cut_hz``; the record is zero-padded to at least twice its length so the
+    ends do not wrap onto each other, to a length of small prime factors: a
+    crossing's record length often has a large one (20 674 = 2 · 10 337), whose
+    Bluestein transform of exactly 2n costs ten times the padded one."""
     x = np.asarray(x, float)
     n = x.shape[axis]
     if n == 0:
         return x.copy()
-    m = 2 * n
     fft = _fft()
+    m = fft.next_fast_len(2 * n, real=True)
     X = fft.rfft(x, n=m, axis=axis)
     f = np.fft.rfftfreq(m, dt_s)
     shape = [1] * x.ndim

@@ -99,6 +99,7 @@ convolution in ``k``, computed by FFT.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -654,6 +655,26 @@ def sample_irregularity(
     return TrackIrregularity(x, table, source)
 
 
+@functools.lru_cache(maxsize=8)
+def _chirps(n_freq: int, m_c: int, length: int, theta: float, omega0_dx: float):
+    """The seed-independent factors of :func:`_spectral_sums` (the same for every sample of a
+    spectrum on one grid, e.g. a campaign's): the pre-chirp, the transformed lag chirp and the
+    post-factor (chirp and the offset exp(i O_0 j dx))."""
+    from scipy import fft as sfft
+
+    k = np.arange(n_freq, dtype=np.float64)
+    j = np.arange(m_c, dtype=np.float64)
+    pre = np.exp(0.5j * theta * (k * k))  # (N,)
+    lag = np.zeros(length, dtype=complex)
+    lag[:m_c] = np.exp(-0.5j * theta * (j * j))
+    kk = np.arange(1, n_freq, dtype=np.float64)
+    lag[length - n_freq + 1 :] = np.exp(-0.5j * theta * (kk * kk))[::-1]
+    out = pre, sfft.fft(lag), np.exp(0.5j * theta * (j * j) + 1j * omega0_dx * j)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
 def _spectral_sums(
     omega_min: float, d_omega: float, coefs: np.ndarray, x0: float, dx: float, n_x: int
 ) -> np.ndarray:
@@ -674,16 +695,7 @@ def _spectral_sums(
     theta = d_omega * dx
     m_c = int(min(n_x, max(_CHUNK_MIN, 4 * n_freq), _CHUNK_MAX))
     length = sfft.next_fast_len(n_freq + m_c - 1)
-    k = np.arange(n_freq, dtype=np.float64)
-    j = np.arange(m_c, dtype=np.float64)
-    pre = np.exp(0.5j * theta * (k * k))  # (N,)
-    lag = np.zeros(length, dtype=complex)
-    lag[:m_c] = np.exp(-0.5j * theta * (j * j))
-    kk = np.arange(1, n_freq, dtype=np.float64)
-    lag[length - n_freq + 1 :] = np.exp(-0.5j * theta * (kk * kk))[::-1]
-    lag_hat = sfft.fft(lag)
-    # post-factor: chirp exp(i theta j^2/2) and the offset exp(i O_0 j dx)
-    post = np.exp(0.5j * theta * (j * j) + 1j * omega[0] * dx * j)  # (m_c,)
+    pre, lag_hat, post = _chirps(n_freq, m_c, length, float(theta), float(omega[0] * dx))
     out = np.empty((n_x, ncol))
     for c0 in range(0, n_x, m_c):
         mc = min(m_c, n_x - c0)

@@ -90,6 +90,24 @@ def test_sperling_of_two_harmonics_adds_in_the_tenth_power():
     assert indices.sperling_from_history(a, dt, "vertical") == pytest.approx((w1**10 + w2**10) ** 0.1, rel=1e-9)
 
 
+def test_band_lines_of_the_chirp_z_transform_are_the_real_transforms():
+    # lengths with a large prime factor (those of paper-2014 crossings: 5^2 * 827, 2 * 10337; 7 * 11 * 13)
+    # go through the chirp-z transform of the band, fast lengths through rfft; lines at 0, inside, at Nyquist
+    from scipy import fft
+
+    from vbi_core.assessment import rfft_lines
+
+    rng = np.random.default_rng(5)
+    for n in (4, 6, 1000, 20675, 2 * 10337, 1001):
+        x = rng.standard_normal((3, n))
+        lines = np.unique(np.r_[0, 1, np.arange(2, n // 2 + 1, max(1, n // 50)), n // 2])
+        want = fft.rfft(x, axis=-1)[:, lines]
+        got = rfft_lines(x, lines)
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), n
+        assert np.array_equal(rfft_lines(x[1], lines), got[1]), n  # a record alone: the same numbers
+
+
 def test_sperling_of_several_records_at_once_is_each_records_own():
     # records of two lengths (one with NaN gaps: its finite values count), mixed directions and a record too
     # short for an index, transformed in groups of equal length: each against the textbook formula and
