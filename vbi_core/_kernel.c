@@ -1902,8 +1902,25 @@ static void panel_store(vbi_ctx *c, const batch_work *bw, long j) {
  * after panel_store (the state's q and a rows, u, r), and each sample's own ci */
 static void batch_capture(vbi_ctx **cs, const long *live, long L, const batch_work *bw, long k) {
     const vbi_ctx *c0 = cs[live[0]];
-    long P = bw->P, n = c0->rec_n, nrow = c0->nc * c0->ni;
-    for (long i = 0; i < n; i++) {
+    long P = bw->P, n = c0->rec_n, nrow = c0->nc * c0->ni, i = 0;
+#ifdef MM_COLS8
+    /* 8 recorded coordinates × 8 samples at a time, transposed in registers: a sample's row gets whole-vector
+     * stores, where the scalar loop below writes 2 × L streams a double at a time (~4 % of a campaign batch) */
+    if (P % 8 == 0)
+        for (; i + 8 <= n; i += 8) {
+            const double *row[8];
+            _Pragma("GCC unroll 8") for (long l = 0; l < 8; l++) row[l] = bw->SP + c0->rec_index[i + l] * 3 * P;
+            for (long j0 = 0; j0 < L; j0 += 8)
+                for (long part = 0; part < 2; part++) { /* q, then a (two P further on) */
+                    __m512d x[8];
+                    _Pragma("GCC unroll 8") for (long l = 0; l < 8; l++) x[l] = _mm512_loadu_pd(row[l] + 2 * P * part + j0);
+                    v8_transpose(x);
+                    for (long t = 0; t < 8 && j0 + t < L; t++)
+                        _mm512_storeu_pd(cs[live[j0 + t]]->rec_state + k * 2 * n + n * part + i, x[t]);
+                }
+        }
+#endif
+    for (; i < n; i++) {
         const double *q = bw->SP + c0->rec_index[i] * 3 * P, *a = q + 2 * P;
         for (long j = 0; j < L; j++) {
             double *dst = cs[live[j]]->rec_state + k * 2 * n + i;
