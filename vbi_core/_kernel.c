@@ -1449,7 +1449,7 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
         }
     }
     scal[0] = time; scal[1] = position; scal[2] = speed; scal[3] = (double)since; scal[4] = s_inv_valid ? 1.0 : 0.0;
-    counts[0] = k; counts[1] = row - row0;
+    counts[0] = k; counts[1] = row - row0; counts[2] = 0;
     return failed;
 }
 
@@ -2204,7 +2204,9 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
  * solves are done for all live samples at once (batch_solve).
  * Arguments as vbi_advance (no external track); codes (in/out, ns): 0 for a live
  * sample, else the code it failed with (its state stays as before that step, the
- * others go on); a failed sample 0 still provides the shared kinematics.
+ * others go on); a failed sample 0 still provides the shared kinematics; counts (out, 3): steps
+ * done, rows written, and 1 where the products were shared (0: the samples were stepped one by
+ * one, since their contexts differ or no work memory was to be had).
  * Returns the number of samples that failed in this call. */
 long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *speeds, long refresh_steps,
                        double speed_ref, int has_contact, double divergence_limit, double speed_floor, long every,
@@ -2311,6 +2313,6 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
         for (long j = 0; j < L; j++) panel_store(cs[live[j]], &bw, j);
     free(work); free(ints); free(cstep);
     scal[0] = time; scal[1] = position; scal[2] = speed; scal[3] = (double)since; scal[4] = s_inv_valid ? 1.0 : 0.0;
-    counts[0] = k; counts[1] = row - row0;
+    counts[0] = k; counts[1] = row - row0; counts[2] = 1;
     return failed;
 }

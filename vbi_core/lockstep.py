@@ -60,12 +60,16 @@ class LockstepBatch:
         self.steppers = list(steppers)
         self.failures: dict[int, SimulationError] = {}
         lead = first._kernel
-        for st in self.steppers[1:]:
+        for st in self.steppers:
             b = st._kernel
-            for name in ("phi", "s_inv", "piv", "on_bridge"):
-                b._set(name, lead.keep[name])
+            if st is not first:
+                for name in ("phi", "s_inv", "piv", "on_bridge"):
+                    b._set(name, lead.keep[name])
             # one set of condensed matrices for all samples (the same train, dt and speeds make
-            # the same ones), so that every sample's products read the same few kB
+            # the same ones), so that every sample's products read the same few kB.  The lead is
+            # bound again too: its car-product factors come from a bounded cache (per_object) that
+            # the other samples' own systems, built at their set-up, may have pushed it out of,
+            # and a batch whose contexts differ in them is stepped sample by sample
             st._cache = first._cache
             st._cur = first._cur
             b.bind_condensed(first._cur)
@@ -73,7 +77,10 @@ class LockstepBatch:
         self._ctx = (ctypes.POINTER(ckernel._Ctx) * n)(*[ctypes.pointer(st._kernel.ctx) for st in self.steppers])
         self._codes = np.zeros(n, dtype=first.buffers.piv.dtype)
         self._scal = np.zeros(5)
-        self._counts = np.zeros(2, dtype=first.buffers.piv.dtype)
+        self._counts = np.zeros(3, dtype=first.buffers.piv.dtype)
+        #: whether the last advance shared the products among the samples (the kernel steps them one
+        #: by one where their contexts differ: correct, but at the cost of as many single runs)
+        self.shared_products: bool | None = None
         lib = lead.lib
         lib.vbi_advance_batch.argtypes = [
             ctypes.POINTER(ctypes.POINTER(ckernel._Ctx)), ctypes.c_long, ctypes.c_long, ctypes.c_double,
@@ -124,6 +131,7 @@ class LockstepBatch:
                     scal.ctypes.data_as(ckernel._DP), self._counts.ctypes.data_as(ckernel._LP),
                     self._codes.ctypes.data_as(ckernel._LP))
                 steps, written = int(self._counts[0]), int(self._counts[1])
+                self.shared_products = bool(self._counts[2])
                 for s, st in enumerate(sts):
                     if before[s]:
                         continue

@@ -255,6 +255,21 @@ def test_lockstep_samples_equal_their_single_runs(n_samples):
     assert np.nanmax(np.abs(a - b)) > 1.0
 
 
+def test_a_large_lockstep_batch_shares_its_products():
+    # more samples than the per-object cache holds entries (each sample's set-up binds factors of its own
+    # condensed system): the lead's factors were pushed out and rebuilt for the others, so the kernel found
+    # contexts that differ and stepped the samples one by one (2.4x the time per sample-step at 32)
+    from vbi_core.derived import CACHE_SIZE
+    from vbi_core.lockstep import LockstepBatch
+
+    base = load_scenario("train-simple-span").with_overrides(duration_s=0.05)
+    preps = [prepare(base.with_value("irregularity.seed", 40 + s)) for s in range(CACHE_SIZE + 2)]
+    batch = LockstepBatch([p.stepper for p in preps])
+    batch.capture()
+    batch.advance(base.dt_s, np.full(10, base.speed_at(0.0)), every=preps[0].output_every)
+    assert not batch.failures and batch.shared_products
+
+
 def test_lockstep_samples_of_a_mixed_train_equal_their_single_runs():
     # cars of different types (each its own condensed matrices) and 5 samples: the batch's products run car by
     # car with per-car matrices, over 8 columns of which 3 are padding
