@@ -2060,6 +2060,22 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
  * codes_step[j] gets each one's code (0, 1 diverged, 3 flange climb); on success its new
  * state is column j of bw->SP (and its u, r of U and R; ci and z, as vbi_solve leaves them, in its own
  * buffers); a failed sample's state and u, r are in its own buffers. */
+#ifdef MM_COLS8
+/* dst[a · P + j0 + t] = src[t][a] for a < n and the samples t < 8 of a block (zero for t ≥ live): n rows of
+ * vectors in 8 × 8 transposes, where a loop over the samples writes each row a double at a time */
+static inline void panel_columns8(double *restrict dst, long P, long j0, long live, const double *const *src, long n) {
+    for (long a0 = 0; a0 < n; a0 += 8) {
+        long m = n - a0 < 8 ? n - a0 : 8;
+        __mmask8 mk = (__mmask8)((1u << m) - 1);
+        __m512d x[8];
+        _Pragma("GCC unroll 8") for (long t = 0; t < 8; t++)
+            x[t] = t < live ? _mm512_maskz_loadu_pd(mk, src[t] + a0) : _mm512_setzero_pd();
+        v8_transpose(x);
+        for (long l = 0; l < m; l++) _mm512_storeu_pd(dst + (a0 + l) * P + j0, x[l]);
+    }
+}
+#endif
+
 static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, double position, double speed,
                         double accel, double speed_ref, int has_contact, double divergence_limit, double speed_floor,
                         int *codes_step) {
@@ -2120,6 +2136,20 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
                 for (long k = 0; k < 3; k++)
                     memcpy(wt + (k * nf + f) * P, bw->SP + ((car * nf + f) * 3 + k) * P, sizeof(double) * P);
             memcpy(wt + col_phi * P, bw->PS + car * ni * 3 * P, sizeof(double) * ni * 3 * P);
+#ifdef MM_COLS8
+            if (P % 8 == 0) { /* each sample's track and z rows transposed in 8 × 8 blocks, the padding zero */
+                for (long j0 = 0; j0 < P; j0 += 8) {
+                    const double *tr[8], *zz[8];
+                    for (long t = 0; t < 8; t++) {
+                        const vbi_ctx *c = j0 + t < L ? cs[live[j0 + t]] : c0;
+                        tr[t] = c->track + car * ni * 3; zz[t] = c->z + car * nz;
+                    }
+                    panel_columns8(wt + col_track * P, P, j0, L - j0, tr, 3 * ni);
+                    panel_columns8(wt + col_z * P, P, j0, L - j0, zz, nz);
+                }
+                continue;
+            }
+#endif
             for (long j = 0; j < L; j++) {
                 const double *tr = cs[live[j]]->track + car * ni * 3, *zz = cs[live[j]]->z + car * nz;
                 for (long a = 0; a < 3 * ni; a++) wt[(col_track + a) * P + j] = tr[a];
