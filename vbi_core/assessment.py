@@ -548,14 +548,18 @@ class AssessmentSink(Sink):
         self._arrays = None  # arrays() of the finished run
         self.times = {"leading_axle_enters_s": None, "leading_axle_leaves_s": None,
                       "last_axle_enters_s": None, "last_axle_leaves_s": None}
+        self._peers = None  # LockstepPeers, where this sink is one sample of a lockstep batch
 
     def write_block(self, b: SampleBlock) -> None:
         self._indices = self._arrays = None
         d = b.data
         for k in INDEX_FIELDS:
             self.rows[k].append(np.array(d[k], copy=True))
-        self._deck_peaks(d["modal_displacement"])
         self.v_max = max(self.v_max, float(np.max(d["speed_m_s"])))
+        if self._peers is not None:
+            self._peers.take(self, d, len(b))
+            return
+        self._deck_peaks(d["modal_displacement"])
         if any(v is None for v in self.times.values()):  # once the train has left, the positions are not read
             self._axle_times(d, len(b))
 
@@ -589,11 +593,15 @@ class AssessmentSink(Sink):
     @property
     def w_abs(self) -> np.ndarray:
         """|deflection| peak per deflection grid point; exact at each span's maximum (see GroupPeaks)."""
+        if self._peers is not None:
+            self._peers.flush()
         return self._w_peaks.finish()
 
     @property
     def twist_abs(self) -> np.ndarray:
         """|twist| peak per twist grid point; exact at the maximum (see GroupPeaks)."""
+        if self._peers is not None:
+            self._peers.flush()
         return self._twist_peaks.finish()
 
     def deck(self) -> dict:
@@ -642,6 +650,88 @@ class AssessmentSink(Sink):
         """The ``assessment`` block of ``summary.json`` (see :func:`assess`)."""
         return assess(summary, self.meta, self.arrays(), self.meta.dt_s, self.band_hz, self.times,
                       indices=self.indices(summary))
+
+
+class LockstepPeers:
+    """The assessment sinks of the samples of one lockstep batch (vbi_core.lockstep), which share
+    every wheel position, hence the axle times, and the bridge, hence the deck grids.  The axle
+    times are found once for all, from the first block of each span of time that any sink takes,
+    and the deck peaks' bounds of a round of blocks (one per sample, the same rows) are formed for
+    all samples at once, as one product per grid where each sink's would be a product of a few
+    rows of its own.  Each sink's peaks stay its own and exact: GroupPeaks' group peaks do not
+    depend on the order in which chunks are bounded or evaluated, nor on the bounds' last bits."""
+
+    def __init__(self, sinks: list):
+        self.sinks = list(sinks)
+        self.times = self.sinks[0].times
+        for s in self.sinks:
+            s.times = self.times  # one dict: the same positions give the same times
+            s._peers = self
+        self._times_until = -math.inf
+        self._round: list = []  # (sink, modal displacement) of the round of blocks being gathered
+
+    @staticmethod
+    def link(sinks: list) -> "LockstepPeers | None":
+        """Peers for ``sinks`` (opened, one per sample), or None where they do not share one bridge."""
+        sinks = [s for s in sinks if s is not None]
+        if len(sinks) < 2 or any(s.meta.bridge is not sinks[0].meta.bridge or s.V is not sinks[0].V
+                                 or s.T is not sinks[0].T for s in sinks):
+            return None
+        return LockstepPeers(sinks)
+
+    def take(self, sink: "AssessmentSink", d, n: int) -> None:
+        """A sink's block: its deck peaks into the round (a sink's second block starts the next one),
+        the axle times from the first block of its span of time."""
+        if any(s is sink for s, _ in self._round):
+            self.flush()
+        self._round.append((sink, d["modal_displacement"]))
+        if len(self._round) == len(self.sinks):
+            self.flush()
+        t = d["time_s"]
+        if n and t[-1] > self._times_until and any(v is None for v in self.times.values()):
+            self._times_until = float(t[-1])
+            sink._axle_times(d, n)
+
+    def flush(self) -> None:
+        """Bound and fold the round gathered so far."""
+        rnd, self._round = self._round, []
+        by_rows: dict[int, list] = {}
+        for sink, q in rnd:
+            by_rows.setdefault(q.shape[0], []).append((sink, q))
+        for group in by_rows.values():
+            self._fold(group)
+
+    @staticmethod
+    def _fold(group: list) -> None:
+        lead = group[0][0]
+        if lead.v_cols.size and lead.x_defl.size:
+            ranges = _fold_grid(lead._w_peaks, [(s._w_peaks, _columns(q, s.v_cols)) for s, q in group])
+        else:
+            ranges = None
+        if lead.t_cols.size:
+            same = np.array_equal(lead.t_cols, lead.v_cols) and lead._twist_peaks.rows == lead._w_peaks.rows
+            _fold_grid(lead._twist_peaks, [(s._twist_peaks, _columns(q, s.t_cols)) for s, q in group],
+                       ranges if same else None)
+
+
+def _fold_grid(first: GroupPeaks, members: list, ranges=None):
+    """GroupPeaks.add of each member's block (the same rows), the chunks' ranges and bounds formed for
+    all members at once; returns the ranges (reused by a grid of the same modes and chunks)."""
+    if ranges is None:  # each block's own (stacking the blocks would copy them)
+        each = [chunk_ranges(m_q, first.rows) for _, m_q in members]
+        ranges = (each[0][0], np.stack([r[1] for r in each]), np.stack([r[2] for r in each]))
+    starts, hi, lo = ranges
+    # a block with non-finite values is evaluated whole by GroupPeaks.add: no bounds for it
+    ok = np.flatnonzero(np.isfinite(hi).all(axis=(1, 2)) & np.isfinite(lo).all(axis=(1, 2)))
+    n_c, k = hi.shape[1:]
+    if ok.size:
+        upper, lower = first._bounds(hi[ok].reshape(-1, k), lo[ok].reshape(-1, k))
+        upper, lower = upper.reshape(ok.size, n_c, -1), lower.reshape(ok.size, n_c, -1)
+    row_of = {int(i): r for r, i in enumerate(ok)}
+    for i, (peaks, m_q) in enumerate(members):
+        r = row_of.get(i)
+        peaks.add(m_q, (starts, hi[i], lo[i]), bounds=None if r is None else (upper[r], lower[r]))
+    return ranges
 
 
 def assessment_sink(full_rate: list) -> AssessmentSink:

@@ -169,7 +169,7 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
     :func:`vbi_core.model.prepare`, compatible as :class:`LockstepBatch` needs);
     ``every_step_sinks[s]``: the full-rate sinks of sample s.  Returns, per sample,
     its :class:`~vbi_core.runner.RunResult` or the :class:`SimulationError` it failed with."""
-    from .assessment import assessment_sink
+    from .assessment import LockstepPeers, assessment_sink
     from .runner import BLOCK_STEPS, RunResult, _emit, speeds_at
     from .sinks import MemorySink, PeakTracker, summary_dict
 
@@ -185,6 +185,7 @@ def simulate_lockstep(preps: list, *, every_step_sinks: list | None = None, keep
     for s, p in enumerate(preps):
         for sink in (peaks[s], *full[s], *outputs[s]):
             sink.open(p.meta)
+    LockstepPeers.link(checks)  # the samples share positions and the deck grids
     capture_every = 1 if any(full) else every
     phases = [0] * n
 

@@ -38,19 +38,20 @@ MAX_PENDING = 32
 
 
 def chunk_ranges(q: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(starts, hi, lo): the first row and the per-mode max and min of each ``rows``-row chunk of q."""
-    n, k = q.shape
+    """(starts, hi, lo): the first row and the per-mode max and min of each ``rows``-row chunk of q
+    (steps × modes, or blocks × steps × modes: then hi and lo are blocks × chunks × modes)."""
+    *lead, n, k = q.shape
     starts = np.arange(0, n, rows)
     full = n // rows
-    hi, lo = np.empty((starts.size, k), q.dtype), np.empty((starts.size, k), q.dtype)
+    hi, lo = np.empty((*lead, starts.size, k), q.dtype), np.empty((*lead, starts.size, k), q.dtype)
     # a reshape reduces twice as fast as reduceat along the rows; the last, short chunk written in place
     # (no stacking of copies)
-    head = q[:full * rows].reshape(full, rows, k)
-    head.max(axis=1, out=hi[:full])
-    head.min(axis=1, out=lo[:full])
+    head = q[..., :full * rows, :].reshape(*lead, full, rows, k)
+    head.max(axis=-2, out=hi[..., :full, :])
+    head.min(axis=-2, out=lo[..., :full, :])
     if full < starts.size:
-        q[full * rows:].max(axis=0, out=hi[full])
-        q[full * rows:].min(axis=0, out=lo[full])
+        q[..., full * rows:, :].max(axis=-2, out=hi[..., full, :])
+        q[..., full * rows:, :].min(axis=-2, out=lo[..., full, :])
     return starts, hi, lo
 
 
@@ -73,9 +74,10 @@ class GroupPeaks:
         self._chunks: list[np.ndarray] = []
         self.evaluated = 0  # chunks evaluated (for tests and profiling)
 
-    def add(self, q: np.ndarray, ranges=None) -> None:
+    def add(self, q: np.ndarray, ranges=None, bounds=None) -> None:
         """Take a block of steps (steps × modes); chunks start at 0, ``rows`` apart, as in the plain loop.
-        ``ranges``: :func:`chunk_ranges` of q for this ``rows``, where the caller has them."""
+        ``ranges``: :func:`chunk_ranges` of q for this ``rows``, where the caller has them; ``bounds``:
+        ``_bounds`` of those ranges for these shapes (formed with other blocks' by the caller)."""
         if q.shape[0] == 0 or self.shapes.shape[1] == 0:
             return
         starts, hi, lo = ranges if ranges is not None else chunk_ranges(q, self.rows)
@@ -83,7 +85,7 @@ class GroupPeaks:
             for a in starts:  # bounds of non-finite values prune nothing: evaluate, as the plain loop
                 self._evaluate(self._chunk(q, a))
             return
-        upper, lower = self._bounds(hi, lo)
+        upper, lower = bounds if bounds is not None else self._bounds(hi, lo)
         np.maximum(self.floor, lower.max(axis=0), out=self.floor)
         self._prune()
         waits = np.flatnonzero(~np.all(upper < self.floor, axis=1))

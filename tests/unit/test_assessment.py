@@ -120,3 +120,48 @@ def test_assessment_utilisation_and_verdict_by_hand():
     assert c["deck_deflection"]["utilisation"] == pytest.approx(0.01 * 600 / L)
     assert c["sperling_lateral"]["value"] is None and c["sperling_lateral"]["pass"] is None  # no lateral record
     assert a["governing"] == "deck_accel_ballasted" and a["all_pass"] is False
+
+
+@pytest.mark.parametrize("duration_s", [None, 2.3])
+def test_the_samples_of_a_lockstep_batch_assess_as_each_one_alone(duration_s):
+    # the assessment sinks of a lockstep batch are peers (LockstepPeers: the axle times found once, the deck
+    # peaks' bounds of a round of blocks formed for all samples at once); each sample's deck peaks and axle
+    # times must equal those of a sink of its own fed the same blocks, to the bit
+    from vbi_core.lockstep import simulate_lockstep
+    from vbi_core.model import prepare
+    from vbi_core.scenario import load_scenario
+    from vbi_core.sinks import Sink
+
+    class Blocks(Sink):
+        FIELDS = AssessmentSink.FIELDS
+
+        def open(self, meta):
+            super().open(meta)
+            self.blocks = []
+
+        def write_block(self, b):
+            self.blocks.append({k: np.array(b.data[k]) for k in self.FIELDS})
+
+    # the whole crossing; and one that ends as the train runs onto the span (the peaks in the last blocks,
+    # which the batch's samples deliver one after another at the end)
+    base = load_scenario("train-simple-span")
+    if duration_s is not None:
+        base = base.with_overrides(duration_s=duration_s)
+    preps = [prepare(base.with_value("irregularity.seed", 60 + s)) for s in range(3)]
+    sinks = [[AssessmentSink(), Blocks()] for _ in preps]
+    results = simulate_lockstep(preps, every_step_sinks=sinks)
+    assert all(not isinstance(r, Exception) for r in results)
+    decks = []
+    for (linked, blocks), p in zip(sinks, preps):
+        assert linked._peers is not None
+        alone = AssessmentSink()
+        alone.open(p.meta)
+        for b in blocks.blocks:
+            alone.write_block(SampleBlock(b))
+        # arrays() keeps the deck peaks as the run's assessment read them, at the end of its own run
+        assert linked.arrays()["deck"] == alone.deck() and linked.times == alone.times
+        assert np.array_equal(linked.w_abs.max(), alone.w_abs.max())
+        decks.append(alone.deck())
+    if duration_s is None:
+        assert all(v is not None for v in sinks[0][0].times.values())  # the train ran on and off the bridge
+    assert decks[0]["twist_mm"] != decks[1]["twist_mm"]  # the samples differ: the comparison is not trivial
