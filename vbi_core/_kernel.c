@@ -2005,6 +2005,33 @@ static int same_peak_inputs(const vbi_ctx *c0, const vbi_ctx *c) {
     return 1;
 }
 
+/* fold_wheelset over P lanes of one wheelset (pq: wheel_forces_lanes' P then Q, left then right) into the lanes'
+ * running extremes m (|Q| (with a contact), |ΣQ|, Q/P, unloading; each P long): the same formulas and NaN-skipping
+ * comparisons, with fmax's NaN rule written out so that the loop vectorises */
+static void fold_wheelset_lanes(long P, const double *restrict pq, const double *p0, int has_contact,
+                                double *restrict m) {
+    double p0l = p0[0], p0r = p0[1];
+    double *m_aq = m, *m_hs = m + P, *m_qp = m + 2 * P, *m_un = m + 3 * P;
+    _Pragma("omp simd")
+    for (long t = 0; t < P; t++) {
+        double pl = pq[t], pr = pq[P + t], ql = pq[2 * P + t], qr = pq[3 * P + t];
+        if (has_contact) {
+            double al = fabs(ql), ar = fabs(qr);
+            double aq = al != al ? ar : (ar != ar ? al : (al > ar ? al : ar));
+            m_aq[t] = aq > m_aq[t] ? aq : m_aq[t];
+            double hs = fabs(ql + qr);
+            m_hs[t] = hs > m_hs[t] ? hs : m_hs[t];
+        }
+        double qpl = pl > 0.0 ? fabs(ql) / pl : (pl != pl ? NAN : INFINITY);
+        double qpr = pr > 0.0 ? fabs(qr) / pr : (pr != pr ? NAN : INFINITY);
+        m_qp[t] = qpl > m_qp[t] ? qpl : m_qp[t];
+        m_qp[t] = qpr > m_qp[t] ? qpr : m_qp[t];
+        double unl = (p0l - pl) / p0l, unr = (p0r - pr) / p0r;
+        m_un[t] = unl > m_un[t] ? unl : m_un[t];
+        m_un[t] = unr > m_un[t] ? unr : m_un[t];
+    }
+}
+
 /* peaks_update for the samples that have just stepped (codes_step 0), from the panels: the stations' and car
  * bodies' responses from the new state SP, the wheel forces from U, R and each sample's ci; every column at
  * once, then each sample's extremes */
@@ -2030,7 +2057,9 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
     long ni = c0->ni;
     double ci_p[5 * P], pq[4 * P], lam[ni * P], f11[P], f12[P], w[P], mask[P];
     for (long t = 0; t < 5 * P; t++) ci_p[t] = 0.0;
+    double car_max[4 * P]; /* per lane: the car's largest |Q|, |ΣQ|, Q/P and unloading so far */
     for (long car = 0; car < nc; car++) {
+        for (long t = 0; t < 4 * P; t++) car_max[t] = -INFINITY;
         long sy = c0->carbody_slot[2 * car], sz = c0->carbody_slot[2 * car + 1];
         const double *ay = bw->SP + ((car * nf + (sy >= 0 ? sy : 0)) * 3 + 2) * P;
         const double *az = bw->SP + ((car * nf + (sz >= 0 ? sz : 0)) * 3 + 2) * P;
@@ -2047,11 +2076,19 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
                     for (long m = 0; m < 5; m++) ci_p[m * P + j] = cs[live[j]]->ci[slot * 5 + m];
             wheelset_lanes(c0, slot, P, has_contact, f11, f12, w, mask);
             wheel_forces_lanes(c0, P, lam + 3 * k * P, ci_p, f11, f12, w, mask, v, has_contact, pq);
-            for (long j = 0; j < L; j++) {
-                if (codes_step[j]) continue;
-                double p[2] = {pq[j], pq[P + j]}, q[2] = {pq[2 * P + j], pq[3 * P + j]};
-                fold_wheelset(cs[live[j]], car, slot, p, q, has_contact);
-            }
+            fold_wheelset_lanes(P, pq, c0->wheel_p0 + slot * 2, has_contact, car_max);
+        }
+        /* the car's extremes over its wheelsets, lane by lane, into each sample's peaks (fold_wheelset's
+         * comparisons: a NaN is skipped, so the order of the folds does not change the result) */
+        long nsp = c0->n_stations;
+        for (long j = 0; j < L; j++) {
+            if (codes_step[j]) continue;
+            double *q_max = cs[live[j]]->peaks + 5 * nsp + 2 * nc, *h_max = q_max + nc, *qp_max = h_max + nc,
+                   *un_max = qp_max + nc;
+            if (car_max[j] > q_max[car]) q_max[car] = car_max[j];
+            if (car_max[P + j] > h_max[car]) h_max[car] = car_max[P + j];
+            if (car_max[2 * P + j] > qp_max[car]) qp_max[car] = car_max[2 * P + j];
+            if (car_max[3 * P + j] > un_max[car]) un_max[car] = car_max[3 * P + j];
         }
     }
 }
