@@ -754,7 +754,10 @@ static void cars_panel(const double *X, long ldx, long k, long n, long pw, doubl
 static void factored_panel(const vbi_ctx *c, const long *ptr, const double *T, const double *X, const double *k,
                            long k_lane, long nk, double *Y, double *O, long ldx, long width, long pw) {
     long nf = c->nf, rows = nf + c->ni;
-    for (long j0 = 0; j0 < width; j0 += pw) {
+    long j0 = 0;
+    /* two panels of 8 a pass where there are: each entry of B (its column, its value) read once for 16 lanes */
+    if (pw == 8) for (; j0 + 16 <= width; j0 += 16) sparse_rows(ptr, rows, c->cp_col, c->cp_val, X + j0, ldx, Y + j0, ldx, 16);
+    for (; j0 < width; j0 += pw) {
         if (pw == 8) sparse_rows(ptr, rows, c->cp_col, c->cp_val, X + j0, ldx, Y + j0, ldx, 8);
         else sparse_rows(ptr, rows, c->cp_col, c->cp_val, X + j0, ldx, Y + j0, ldx, 4);
     }
@@ -1755,7 +1758,7 @@ static void car_products(const vbi_ctx *c, const batch_work *bw, long col0, long
 static inline void sparse_rows(const long *ptr, long nrows, const long *col, const double *val, const double *restrict X,
                                long ldx, double *restrict Y, long ldy, const long pw) {
     for (long a = 0; a < nrows; a++) {
-        double s0[8] = {0.0}, s1[8] = {0.0};
+        double s0[16] = {0.0}, s1[16] = {0.0};
         long e = ptr[a], end = ptr[a + 1];
         for (; e + 2 <= end; e += 2) {
             const double *x0 = X + col[e] * ldx, *x1 = X + col[e + 1] * ldx;
