@@ -1854,10 +1854,17 @@ static int batch_track_state(vbi_ctx **cs, const long *live, long L, double posi
         double t = x * c0->track_scale + c0->track_offset;
         double ta = (x + speed * VBI_LOOKAHEAD_S) * c0->track_scale + c0->track_offset;
         long ahead = ta > 0.0 && ta < (double)(n + 1) ? (long)ta : -1;
+        /* track_row's row and fraction, once for all samples (the same grid) */
+        if (t < 0.0) t = 0.0;
+        int inside = t < (double)(n + 1);
+        long i = inside ? (long)t : n + 1;
+        double f = inside ? t - (double)i : 0.0;
         for (long j = 0; j < L; j++) {
             vbi_ctx *c = cs[live[j]];
+            const double *b = c->track_base + i * 9, *e = b + 9;
             double g[9];
-            track_row(c, t, g);
+            if (inside) for (long m = 0; m < 9; m++) g[m] = (e[m] - b[m]) * f + b[m];
+            else memcpy(g, b, sizeof g);
             track_write(c, k, g, speed, accel);
             if (ahead >= 0) prefetch_bytes(c->track_base + ahead * 9, sizeof(double) * 18);
         }
