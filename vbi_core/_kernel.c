@@ -1841,7 +1841,8 @@ static void track_state(vbi_ctx *c, double position, double speed, double accel)
 /* track_state for the live samples of a batch whose tables share one grid (the same wheel positions, so the
  * same table index and look-ahead row for every sample: found once per wheelset), sample after sample within it;
  * each sample's numbers as track_at's.  Returns 0 (nothing done) where the grids differ. */
-static int batch_track_state(vbi_ctx **cs, const long *live, long L, double position, double speed, double accel) {
+static int batch_track_state(vbi_ctx **cs, const long *live, long L, double position, double speed, double accel,
+                             const double *lanes, long ns) {
     const vbi_ctx *c0 = cs[live[0]];
     for (long j = 1; j < L; j++) {
         const vbi_ctx *c = cs[live[j]];
@@ -1859,6 +1860,17 @@ static int batch_track_state(vbi_ctx **cs, const long *live, long L, double posi
         int inside = t < (double)(n + 1);
         long i = inside ? (long)t : n + 1;
         double f = inside ? t - (double)i : 0.0;
+        if (lanes) { /* the samples' tables side by side (row, sample, 9): a wheelset's rows of all samples contiguous */
+            const double *b = lanes + i * ns * 9, *e = b + ns * 9;
+            double g[9 * ns];
+            if (inside) {
+                _Pragma("omp simd")
+                for (long m = 0; m < 9 * ns; m++) g[m] = (e[m] - b[m]) * f + b[m];
+            } else memcpy(g, b, sizeof(double) * 9 * ns);
+            for (long j = 0; j < L; j++) track_write(cs[live[j]], k, g + live[j] * 9, speed, accel);
+            if (ahead >= 0) prefetch_bytes(lanes + ahead * ns * 9, sizeof(double) * 18 * ns);
+            continue;
+        }
         for (long j = 0; j < L; j++) {
             vbi_ctx *c = cs[live[j]];
             const double *b = c->track_base + i * 9, *e = b + 9;
@@ -2283,11 +2295,13 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
  * sample, else the code it failed with (its state stays as before that step, the
  * others go on); a failed sample 0 still provides the shared kinematics; counts (out, 3): steps
  * done, rows written, and 1 where the products were shared (0: the samples were stepped one by
- * one, since their contexts differ or no work memory was to be had).
+ * one, since their contexts differ or no work memory was to be had); track_lanes: NULL, or the samples'
+ * track tables (on one grid) side by side, (track_n + 2, ns, 9), each row of all samples contiguous.
  * Returns the number of samples that failed in this call. */
 long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *speeds, long refresh_steps,
                        double speed_ref, int has_contact, double divergence_limit, double speed_floor, long every,
-                       long phase, long row0, long row_cap, double *scal, long *counts, long *codes) {
+                       long phase, long row0, long row_cap, double *scal, long *counts, long *codes,
+                       const double *track_lanes) {
     vbi_ctx *c0 = cs[0];
     int shared = ns > 1;
     for (long s = 1; s < ns && shared; s++) {
@@ -2347,7 +2361,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             loaded = 1; stepped = 0;
         }
         mode_shapes(c0, pos, v);
-        if (L > 0 && !batch_track_state(cs, live, L, pos, v, accel))
+        if (L > 0 && !batch_track_state(cs, live, L, pos, v, accel, track_lanes, ns))
             for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
             s_inv_valid = vbi_refresh(c0) == 0;

@@ -74,6 +74,12 @@ class LockstepBatch:
             st._cur = first._cur
             b.bind_condensed(first._cur)
         n = len(self.steppers)
+        # the samples' irregularity tables side by side, where they share a grid: a wheel's rows of every
+        # sample are then one stretch of memory (16 tables apart, the rows were 16 misses)
+        tables = [st.track_table for st in self.steppers]
+        self._track_lanes = None
+        if all(t is not None for t in tables) and len({(t._scale, t._offset, t.n, t.base.shape) for t in tables}) == 1:
+            self._track_lanes = np.ascontiguousarray(np.stack([t.base for t in tables], axis=1))
         self._ctx = (ctypes.POINTER(ckernel._Ctx) * n)(*[ctypes.pointer(st._kernel.ctx) for st in self.steppers])
         self._codes = np.zeros(n, dtype=first.buffers.piv.dtype)
         self._scal = np.zeros(5)
@@ -85,7 +91,8 @@ class LockstepBatch:
         lib.vbi_advance_batch.argtypes = [
             ctypes.POINTER(ctypes.POINTER(ckernel._Ctx)), ctypes.c_long, ctypes.c_long, ctypes.c_double,
             ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_int, ctypes.c_double, ctypes.c_double,
-            ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, ckernel._DP, ckernel._LP, ckernel._LP]
+            ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, ckernel._DP, ckernel._LP, ckernel._LP,
+            ckernel._DP]
         lib.vbi_advance_batch.restype = ctypes.c_long
         self._lib = lib
 
@@ -129,7 +136,8 @@ class LockstepBatch:
                     lead.current_system.speed_ref_m_s, int(lead.contact is not None), DIVERGENCE_LIMIT,
                     CREEP_SPEED_FLOOR_M_S, int(every), int(phase + done), int(rows0.n), int(len(rows0.t)),
                     scal.ctypes.data_as(ckernel._DP), self._counts.ctypes.data_as(ckernel._LP),
-                    self._codes.ctypes.data_as(ckernel._LP))
+                    self._codes.ctypes.data_as(ckernel._LP),
+                    None if self._track_lanes is None else self._track_lanes.ctypes.data_as(ckernel._DP))
                 steps, written = int(self._counts[0]), int(self._counts[1])
                 self.shared_products = bool(self._counts[2])
                 for s, st in enumerate(sts):

@@ -315,3 +315,25 @@ def test_a_failing_lockstep_sample_stops_alone():
     # module's bound (REL of the field's peak; a force has no absolute floor), not to the bit
     _assert_close("wheel_lateral_N", np.asarray(preps[0].stepper.sample().wheel_lateral_N),
                   np.asarray(SampleBlock(ref).row(len(ref["time_s"]) - 1).wheel_lateral_N), base.dt_s)
+
+
+def test_the_samples_after_a_failed_one_go_on_with_their_own_irregularity():
+    # the failing sample first: the live samples are then 1 and 2, not 0 and 1, and each must go on reading
+    # its own irregularity (the batch keeps the samples' tables side by side, a row of all samples together)
+    from vbi_core.lockstep import LockstepBatch
+
+    base = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
+    scs = [base.with_value("irregularity.scale", 60.0), base.with_value("irregularity.seed", 71),
+           base.with_value("irregularity.seed", 72)]
+    preps = [prepare(sc) for sc in scs]
+    batch = LockstepBatch([p.stepper for p in preps])
+    assert batch._track_lanes is not None
+    batch.capture()
+    batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=preps[0].output_every)
+    assert list(batch.failures) == [0]
+    for s in (1, 2):
+        ref, _ = _single_rows(scs[s])
+        preps[s].stepper.recorder.flush()
+        assert preps[s].stepper.steps == preps[s].n_steps
+        _assert_close("wheel_lateral_N", np.asarray(preps[s].stepper.sample().wheel_lateral_N),
+                      np.asarray(SampleBlock(ref).row(len(ref["time_s"]) - 1).wheel_lateral_N), base.dt_s)
