@@ -10,7 +10,8 @@ ratios B/A.  The pairs see the same minute of a shared machine, whose speed drif
 Build a library with the flags of ckernel._arch_flags, e.g.
 ``cc -O3 -fPIC -shared -std=c99 -fopenmp-simd -funroll-loops -march=x86-64-v4
 -mtune=skylake-avx512 -ffp-contract=fast -o B.so vbi_core/_kernel.c -lm``.
-Environment: CPU (core to pin, 0), REP (rounds, 12), NS (batch samples, 8)."""
+Environment: CPU (core to pin, 0), REP (rounds, 12), NS (batch samples, 8), EVERY (a batch's capture
+interval in steps; default the output rate — 1 captures every step, as a campaign's assessment does)."""
 
 from __future__ import annotations
 
@@ -50,8 +51,9 @@ def _runner(library: str, sc, mode: str, samples: int):
     batch = LockstepBatch([p.stepper for p in preps])
     batch.restart_peaks()
     batch.capture()
-    batch.advance(dt, np.full(3000, v), every=preps[0].output_every)
-    return lambda n: batch.advance(dt, np.full(n, v), every=preps[0].output_every), samples
+    every = int(os.environ.get("EVERY", preps[0].output_every))
+    batch.advance(dt, np.full(3000, v), every=every)
+    return lambda n: batch.advance(dt, np.full(n, v), every=every), samples
 
 
 def main(argv: list[str]) -> int:
