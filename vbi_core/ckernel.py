@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .derived import per_object
+from .derived import per_object_for_life
 from .step_state import FIELDS, RECORDED
 
 _HERE = Path(__file__).resolve().parent
@@ -444,13 +444,14 @@ class KernelBinding:
 
     def _bind_factors(self, sys_) -> None:
         """W's factors for the kernel's car products (W w = T (B w) with B's nonzero entries only), or
-        none (the kernel then multiplies by W).  Built once per condensed system, so that the samples
-        of a lockstep batch point at the same arrays."""
+        none (the kernel then multiplies by W).  Built once per condensed system and kept as long as it
+        lives, so that the samples of a lockstep batch point at the same arrays (the kernel shares a batch's
+        products only where they do)."""
         c = self.ctx
         if sys_.rhs_matrix is None:
             c.cp_val = None
             return
-        f = per_object("car product factors", sys_, partial(_car_product_factors, long_dtype=self.keep["piv"].dtype))
+        f = per_object_for_life("car product factors", sys_, partial(_car_product_factors, long_dtype=self.keep["piv"].dtype))
         for name in ("cp_ptr", "cp_col", "cp_val", "t_solve"):
             self._set(name, f[name])
         c.cp_stride, c.t_stride = int(f["cp_stride"]), int(f["t_stride"])

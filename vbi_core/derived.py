@@ -10,11 +10,12 @@ entry lives; their arrays are made read-only, since every run shares them."""
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from collections import OrderedDict
 
 import numpy as np
 
-__all__ = ["per_object"]
+__all__ = ["per_object", "per_object_for_life"]
 
 #: entries kept (a few kinds for each of the bridges and trains vbi_core.scenario keeps)
 CACHE_SIZE = 32
@@ -34,6 +35,24 @@ def per_object(kind: str, obj, build):
     _CACHE[key] = (obj, value)
     while len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
+    return value
+
+
+_FOR_LIFE: dict = {}
+
+
+def per_object_for_life(kind: str, obj, build):
+    """As :func:`per_object`, but kept for as long as ``obj`` lives, with no bound on the entries: for a
+    table whose identity matters (arrays a compiled kernel compares by address: the samples of a lockstep
+    batch share their condensed system's), which a bounded cache could drop and build anew."""
+    key = (kind, id(obj))
+    hit = _FOR_LIFE.get(key)
+    if hit is not None:
+        return hit
+    value = build(obj)
+    _freeze(value)
+    _FOR_LIFE[key] = value
+    weakref.finalize(obj, _FOR_LIFE.pop, key, None)  # before obj's id can be another object's
     return value
 
 

@@ -60,16 +60,13 @@ class LockstepBatch:
         self.steppers = list(steppers)
         self.failures: dict[int, SimulationError] = {}
         lead = first._kernel
-        for st in self.steppers:
+        for st in self.steppers[1:]:
             b = st._kernel
-            if st is not first:
-                for name in ("phi", "s_inv", "piv", "on_bridge"):
-                    b._set(name, lead.keep[name])
+            for name in ("phi", "s_inv", "piv", "on_bridge"):
+                b._set(name, lead.keep[name])
             # one set of condensed matrices for all samples (the same train, dt and speeds make
-            # the same ones), so that every sample's products read the same few kB.  The lead is
-            # bound again too: its car-product factors come from a bounded cache (per_object) that
-            # the other samples' own systems, built at their set-up, may have pushed it out of,
-            # and a batch whose contexts differ in them is stepped sample by sample
+            # the same ones), so that every sample's products read the same few kB; their car-product
+            # factors are the system's own for its life (ckernel), so every context points at the lead's
             st._cache = first._cache
             st._cur = first._cur
             b.bind_condensed(first._cur)

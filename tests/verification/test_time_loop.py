@@ -256,9 +256,10 @@ def test_lockstep_samples_equal_their_single_runs(n_samples):
 
 
 def test_a_large_lockstep_batch_shares_its_products():
-    # more samples than the per-object cache holds entries (each sample's set-up binds factors of its own
-    # condensed system): the lead's factors were pushed out and rebuilt for the others, so the kernel found
-    # contexts that differ and stepped the samples one by one (2.4x the time per sample-step at 32)
+    # more samples than the bounded per-object cache holds entries (each sample's set-up binds factors of its
+    # own condensed system): when the factors lived there, the lead's were pushed out and rebuilt for the
+    # others, so the kernel found contexts that differ and stepped the samples one by one (2.4x the time per
+    # sample-step at 32); they now live as long as their system (derived.per_object_for_life)
     from vbi_core.derived import CACHE_SIZE
     from vbi_core.lockstep import LockstepBatch
 
@@ -337,3 +338,30 @@ def test_the_samples_after_a_failed_one_go_on_with_their_own_irregularity():
         assert preps[s].stepper.steps == preps[s].n_steps
         _assert_close("wheel_lateral_N", np.asarray(preps[s].stepper.sample().wheel_lateral_N),
                       np.asarray(SampleBlock(ref).row(len(ref["time_s"]) - 1).wheel_lateral_N), base.dt_s)
+
+
+def test_tables_kept_for_an_objects_life_go_with_it():
+    # per_object_for_life has no bound (a bounded cache dropped the lead's factors): its entries must then
+    # leave with their object, or a long campaign worker would keep every condensed system's tables
+    import gc
+
+    from vbi_core import derived
+
+    class Owner:
+        pass
+
+    builds = []
+
+    def build(o):
+        builds.append(1)
+        return np.arange(3.0)
+
+    obj = Owner()
+    first = derived.per_object_for_life("test table", obj, build)
+    assert derived.per_object_for_life("test table", obj, build) is first
+    assert len(builds) == 1 and not first.flags.writeable
+    key = ("test table", id(obj))
+    assert key in derived._FOR_LIFE
+    del obj
+    gc.collect()
+    assert key not in derived._FOR_LIFE
