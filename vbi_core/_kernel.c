@@ -1307,23 +1307,43 @@ static void fold_carbody(vbi_ctx *c, long car, double acc_z, double acc_y) {
     if (sy >= 0 && fabs(acc_y) > cb_l[car]) cb_l[car] = fabs(acc_y);
 }
 
-/* ... of the wheel forces p, q (left, right) of wheelset `slot` of car `car` */
-static void fold_wheelset(vbi_ctx *c, long car, long slot, const double p[2], const double q[2], int has_contact) {
+/* The wheel forces' extremes of one wheelset in n lanes (pq: wheel_forces_lanes' P then Q, left then right, ld
+ * apart) into the lanes' running extremes m (|Q| with a contact, |ΣQ|, Q/P, unloading; n each): comparisons that
+ * skip NaN as numpy's fmax/nanmax do, fmax's rule written out so that the loop vectorises.  A batch's lanes are its
+ * samples, a single run's one lane per wheelset call. */
+static void fold_wheelset_lanes(long n, long ld, const double *restrict pq, const double *p0, int has_contact,
+                                double *restrict m) {
+    double p0l = p0[0], p0r = p0[1];
+    double *m_aq = m, *m_hs = m + n, *m_qp = m + 2 * n, *m_un = m + 3 * n;
+    _Pragma("omp simd")
+    for (long t = 0; t < n; t++) {
+        double pl = pq[t], pr = pq[ld + t], ql = pq[2 * ld + t], qr = pq[3 * ld + t];
+        if (has_contact) {
+            double al = fabs(ql), ar = fabs(qr);
+            double aq = al != al ? ar : (ar != ar ? al : (al > ar ? al : ar));
+            m_aq[t] = aq > m_aq[t] ? aq : m_aq[t];
+            double hs = fabs(ql + qr);
+            m_hs[t] = hs > m_hs[t] ? hs : m_hs[t];
+        }
+        double qpl = pl > 0.0 ? fabs(ql) / pl : (pl != pl ? NAN : INFINITY);
+        double qpr = pr > 0.0 ? fabs(qr) / pr : (pr != pr ? NAN : INFINITY);
+        m_qp[t] = qpl > m_qp[t] ? qpl : m_qp[t];
+        m_qp[t] = qpr > m_qp[t] ? qpr : m_qp[t];
+        double unl = (p0l - pl) / p0l, unr = (p0r - pr) / p0r;
+        m_un[t] = unl > m_un[t] ? unl : m_un[t];
+        m_un[t] = unr > m_un[t] ? unr : m_un[t];
+    }
+}
+
+/* A car's extremes over its wheelsets (m: fold_wheelset_lanes' four, lane `lane` of n) into c's peaks: a NaN is
+ * skipped, so the order of the folds does not change a peak */
+static void fold_car_wheels(vbi_ctx *c, long car, const double *m, long n, long lane) {
     long ns = c->n_stations, nc = c->nc;
     double *q_max = c->peaks + 5 * ns + 2 * nc, *h_max = q_max + nc, *qp_max = h_max + nc, *un_max = qp_max + nc;
-    if (has_contact) {
-        double aq = fmax(fabs(q[0]), fabs(q[1]));
-        if (aq > q_max[car]) q_max[car] = aq;
-        double hs = fabs(q[0] + q[1]);
-        if (hs > h_max[car]) h_max[car] = hs;
-    }
-    for (long side = 0; side < 2; side++) {
-        double qp = p[side] > 0.0 ? fabs(q[side]) / p[side] : (isnan(p[side]) ? NAN : INFINITY);
-        if (qp > qp_max[car]) qp_max[car] = qp;
-        double p0 = c->wheel_p0[slot * 2 + side];
-        double un = (p0 - p[side]) / p0;
-        if (un > un_max[car]) un_max[car] = un;
-    }
+    if (m[lane] > q_max[car]) q_max[car] = m[lane];
+    if (m[n + lane] > h_max[car]) h_max[car] = m[n + lane];
+    if (m[2 * n + lane] > qp_max[car]) qp_max[car] = m[2 * n + lane];
+    if (m[3 * n + lane] > un_max[car]) un_max[car] = m[3 * n + lane];
 }
 
 /* The responses behind summary.json at the current step, folded into c->peaks
@@ -1347,12 +1367,12 @@ static void peaks_update(vbi_ctx *c, double speed, int has_contact, double speed
         const double *acc = c->state + 2 * ntot + car * nf;
         long sy = c->carbody_slot[2 * car], sz = c->carbody_slot[2 * car + 1];
         fold_carbody(c, car, sz >= 0 ? acc[sz] : 0.0, sy >= 0 ? acc[sy] : 0.0);
+        double m[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
         for (long k = 0; k < nw; k++) {
             long slot = car * nw + k;
-            if (c->ws_valid[slot] == 0.0) continue;
-            double p[2] = {pq[slot], pq[nslot + slot]}, q[2] = {pq[2 * nslot + slot], pq[3 * nslot + slot]};
-            fold_wheelset(c, car, slot, p, q, has_contact);
+            if (c->ws_valid[slot] != 0.0) fold_wheelset_lanes(1, nslot, pq + slot, c->wheel_p0 + slot * 2, has_contact, m);
         }
+        fold_car_wheels(c, car, m, 1, 0);
     }
 }
 
@@ -1838,48 +1858,31 @@ static void track_state(vbi_ctx *c, double position, double speed, double accel)
     }
 }
 
-/* track_state for the live samples of a batch whose tables share one grid (the same wheel positions, so the
- * same table index and look-ahead row for every sample: found once per wheelset), sample after sample within it;
- * each sample's numbers as track_at's.  Returns 0 (nothing done) where the grids differ. */
+/* track_state for the live samples of a batch from their tables side by side (lanes: (track_n + 2, ns, 9), one grid,
+ * as vbi_advance_batch's track_lanes): the same wheel positions, so the same row, fraction and look-ahead row for
+ * every sample, found once per wheelset, and a wheelset's rows of all samples one stretch of memory; each sample's
+ * numbers as track_at's (track_row's formula).  Returns 0 (nothing done) without the table. */
 static int batch_track_state(vbi_ctx **cs, const long *live, long L, double position, double speed, double accel,
                              const double *lanes, long ns) {
+    if (!lanes) return 0;
     const vbi_ctx *c0 = cs[live[0]];
-    for (long j = 1; j < L; j++) {
-        const vbi_ctx *c = cs[live[j]];
-        if (c->track_scale != c0->track_scale || c->track_offset != c0->track_offset || c->track_n != c0->track_n)
-            return 0;
-    }
     long nrows = c0->nc * c0->nw, n = c0->track_n;
+    double g[9 * ns];
     for (long k = 0; k < nrows; k++) {
         double x = position + c0->offsets[k];
         double t = x * c0->track_scale + c0->track_offset;
         double ta = (x + speed * VBI_LOOKAHEAD_S) * c0->track_scale + c0->track_offset;
-        long ahead = ta > 0.0 && ta < (double)(n + 1) ? (long)ta : -1;
-        /* track_row's row and fraction, once for all samples (the same grid) */
         if (t < 0.0) t = 0.0;
         int inside = t < (double)(n + 1);
         long i = inside ? (long)t : n + 1;
         double f = inside ? t - (double)i : 0.0;
-        if (lanes) { /* the samples' tables side by side (row, sample, 9): a wheelset's rows of all samples contiguous */
-            const double *b = lanes + i * ns * 9, *e = b + ns * 9;
-            double g[9 * ns];
-            if (inside) {
-                _Pragma("omp simd")
-                for (long m = 0; m < 9 * ns; m++) g[m] = (e[m] - b[m]) * f + b[m];
-            } else memcpy(g, b, sizeof(double) * 9 * ns);
-            for (long j = 0; j < L; j++) track_write(cs[live[j]], k, g + live[j] * 9, speed, accel);
-            if (ahead >= 0) prefetch_bytes(lanes + ahead * ns * 9, sizeof(double) * 18 * ns);
-            continue;
-        }
-        for (long j = 0; j < L; j++) {
-            vbi_ctx *c = cs[live[j]];
-            const double *b = c->track_base + i * 9, *e = b + 9;
-            double g[9];
-            if (inside) for (long m = 0; m < 9; m++) g[m] = (e[m] - b[m]) * f + b[m];
-            else memcpy(g, b, sizeof g);
-            track_write(c, k, g, speed, accel);
-            if (ahead >= 0) prefetch_bytes(c->track_base + ahead * 9, sizeof(double) * 18);
-        }
+        const double *b = lanes + i * ns * 9, *e = b + ns * 9;
+        if (inside) {
+            _Pragma("omp simd")
+            for (long m = 0; m < 9 * ns; m++) g[m] = (e[m] - b[m]) * f + b[m];
+        } else memcpy(g, b, sizeof(double) * 9 * ns);
+        for (long j = 0; j < L; j++) track_write(cs[live[j]], k, g + live[j] * 9, speed, accel);
+        if (ta > 0.0 && ta < (double)(n + 1)) prefetch_bytes(lanes + (long)ta * ns * 9, sizeof(double) * 18 * ns);
     }
     return 1;
 }
@@ -2027,33 +2030,6 @@ static int same_peak_inputs(const vbi_ctx *c0, const vbi_ctx *c) {
     return 1;
 }
 
-/* fold_wheelset over P lanes of one wheelset (pq: wheel_forces_lanes' P then Q, left then right) into the lanes'
- * running extremes m (|Q| (with a contact), |ΣQ|, Q/P, unloading; each P long): the same formulas and NaN-skipping
- * comparisons, with fmax's NaN rule written out so that the loop vectorises */
-static void fold_wheelset_lanes(long P, const double *restrict pq, const double *p0, int has_contact,
-                                double *restrict m) {
-    double p0l = p0[0], p0r = p0[1];
-    double *m_aq = m, *m_hs = m + P, *m_qp = m + 2 * P, *m_un = m + 3 * P;
-    _Pragma("omp simd")
-    for (long t = 0; t < P; t++) {
-        double pl = pq[t], pr = pq[P + t], ql = pq[2 * P + t], qr = pq[3 * P + t];
-        if (has_contact) {
-            double al = fabs(ql), ar = fabs(qr);
-            double aq = al != al ? ar : (ar != ar ? al : (al > ar ? al : ar));
-            m_aq[t] = aq > m_aq[t] ? aq : m_aq[t];
-            double hs = fabs(ql + qr);
-            m_hs[t] = hs > m_hs[t] ? hs : m_hs[t];
-        }
-        double qpl = pl > 0.0 ? fabs(ql) / pl : (pl != pl ? NAN : INFINITY);
-        double qpr = pr > 0.0 ? fabs(qr) / pr : (pr != pr ? NAN : INFINITY);
-        m_qp[t] = qpl > m_qp[t] ? qpl : m_qp[t];
-        m_qp[t] = qpr > m_qp[t] ? qpr : m_qp[t];
-        double unl = (p0l - pl) / p0l, unr = (p0r - pr) / p0r;
-        m_un[t] = unl > m_un[t] ? unl : m_un[t];
-        m_un[t] = unr > m_un[t] ? unr : m_un[t];
-    }
-}
-
 /* peaks_update for the samples that have just stepped (codes_step 0), from the panels: the stations' and car
  * bodies' responses from the new state SP, the wheel forces from U, R and each sample's ci; every column at
  * once, then each sample's extremes */
@@ -2098,20 +2074,9 @@ static void batch_peaks(vbi_ctx **cs, const long *live, long L, const batch_work
                     for (long m = 0; m < 5; m++) ci_p[m * P + j] = cs[live[j]]->ci[slot * 5 + m];
             wheelset_lanes(c0, slot, P, has_contact, f11, f12, w, mask);
             wheel_forces_lanes(c0, P, lam + 3 * k * P, ci_p, f11, f12, w, mask, v, has_contact, pq);
-            fold_wheelset_lanes(P, pq, c0->wheel_p0 + slot * 2, has_contact, car_max);
+            fold_wheelset_lanes(P, P, pq, c0->wheel_p0 + slot * 2, has_contact, car_max);
         }
-        /* the car's extremes over its wheelsets, lane by lane, into each sample's peaks (fold_wheelset's
-         * comparisons: a NaN is skipped, so the order of the folds does not change the result) */
-        long nsp = c0->n_stations;
-        for (long j = 0; j < L; j++) {
-            if (codes_step[j]) continue;
-            double *q_max = cs[live[j]]->peaks + 5 * nsp + 2 * nc, *h_max = q_max + nc, *qp_max = h_max + nc,
-                   *un_max = qp_max + nc;
-            if (car_max[j] > q_max[car]) q_max[car] = car_max[j];
-            if (car_max[P + j] > h_max[car]) h_max[car] = car_max[P + j];
-            if (car_max[2 * P + j] > qp_max[car]) qp_max[car] = car_max[2 * P + j];
-            if (car_max[3 * P + j] > un_max[car]) un_max[car] = car_max[3 * P + j];
-        }
+        for (long j = 0; j < L; j++) if (!codes_step[j]) fold_car_wheels(cs[live[j]], car, car_max, P, j);
     }
 }
 
@@ -2295,8 +2260,9 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
  * sample, else the code it failed with (its state stays as before that step, the
  * others go on); a failed sample 0 still provides the shared kinematics; counts (out, 3): steps
  * done, rows written, and 1 where the products were shared (0: the samples were stepped one by
- * one, since their contexts differ or no work memory was to be had); track_lanes: NULL, or the samples'
- * track tables (on one grid) side by side, (track_n + 2, ns, 9), each row of all samples contiguous.
+ * one, since their contexts differ or no work memory was to be had); track_lanes: NULL (each sample's own
+ * table, sample after sample), or the samples' track tables, which must share one grid, side by side,
+ * (track_n + 2, ns, 9), each row of all samples contiguous.
  * Returns the number of samples that failed in this call. */
 long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *speeds, long refresh_steps,
                        double speed_ref, int has_contact, double divergence_limit, double speed_floor, long every,
