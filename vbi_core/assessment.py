@@ -261,7 +261,7 @@ def _band_chirps(n: int, k0: int, m: int) -> tuple[np.ndarray, np.ndarray, np.nd
     """The chirp-z factors of lines k0 .. k0 + m − 1 of an n-point DFT: ``X_k = W^{k²/2} Σ_j
     (x_j W^{j²/2}) W^{-(k-j)²/2}``, W = e^{-2πi/n} (jk = (j² + k² − (k − j)²) / 2); the same
     for every record of this length and band (a campaign's crossings), so kept."""
-    from scipy import fft
+    fft = _fft()
 
     def chirp(s):  # W^{s²/2} = exp(-iπ s²/n), s² reduced mod 2n in integers (exact)
         s = np.asarray(s, dtype=np.int64)
@@ -579,16 +579,7 @@ class AssessmentSink(Sink):
         self.write_block(SampleBlock({k: np.asarray(getattr(sample, k))[None] for k in self.FIELDS}))
 
     def _deck_peaks(self, q: np.ndarray) -> None:
-        q_v = _columns(q, self.v_cols)
-        ranges = None
-        if self.v_cols.size and self.x_defl.size:
-            ranges = chunk_ranges(q_v, self._w_peaks.rows)
-            self._w_peaks.add(q_v, ranges)
-        if self.t_cols.size:
-            q_t = _columns(q, self.t_cols)
-            # the chunks' ranges serve both grids where they read the same modes in the same chunks
-            same = q_t is q_v and self._twist_peaks.rows == self._w_peaks.rows
-            self._twist_peaks.add(q_t, ranges if same else None)
+        _fold_deck_peaks([(self, q)])
 
     @property
     def w_abs(self) -> np.ndarray:
@@ -699,19 +690,21 @@ class LockstepPeers:
         for sink, q in rnd:
             by_rows.setdefault(q.shape[0], []).append((sink, q))
         for group in by_rows.values():
-            self._fold(group)
+            _fold_deck_peaks(group)
 
-    @staticmethod
-    def _fold(group: list) -> None:
-        lead = group[0][0]
-        if lead.v_cols.size and lead.x_defl.size:
-            ranges = _fold_grid(lead._w_peaks, [(s._w_peaks, _columns(q, s.v_cols)) for s, q in group])
-        else:
-            ranges = None
-        if lead.t_cols.size:
-            same = np.array_equal(lead.t_cols, lead.v_cols) and lead._twist_peaks.rows == lead._w_peaks.rows
-            _fold_grid(lead._twist_peaks, [(s._twist_peaks, _columns(q, s.t_cols)) for s, q in group],
-                       ranges if same else None)
+
+def _fold_deck_peaks(group: list) -> None:
+    """The deck peaks of blocks of the same rows, one per sink of one deck grid ((sink, modal displacement)
+    pairs: a sink alone, or a lockstep batch's round): both grids' GroupPeaks, the chunks' ranges serving
+    both where they read the same modes in the same chunks."""
+    lead = group[0][0]
+    ranges = None
+    if lead.v_cols.size and lead.x_defl.size:
+        ranges = _fold_grid(lead._w_peaks, [(s._w_peaks, _columns(q, s.v_cols)) for s, q in group])
+    if lead.t_cols.size:
+        same = np.array_equal(lead.t_cols, lead.v_cols) and lead._twist_peaks.rows == lead._w_peaks.rows
+        _fold_grid(lead._twist_peaks, [(s._twist_peaks, _columns(q, s.t_cols)) for s, q in group],
+                   ranges if same else None)
 
 
 def _fold_grid(first: GroupPeaks, members: list, ranges=None):
