@@ -87,6 +87,9 @@ typedef struct {
     /* the state columns a recorder keeps (q and a rows of each): the car bodies' coordinates, then the modes */
     long *rec_index;
     long rec_n;
+    /* (N): bit k set where the mode's shapes reach interface component k (z, roll, y; vbi_core.system.mode_support);
+     * a lockstep batch's products skip a component's rows for the modes without it.  NULL: every mode reaches all */
+    long *mode_support;
 } vbi_ctx;
 
 /* Copy the current step into row k of the recorder's block: the q and a rows of the state's columns
@@ -1731,6 +1734,15 @@ MM_VARIANT(mm4d, 4, 1)
 typedef struct {
     long P, pw;          /* padded sample count, panel width (4 or 8) */
     long non; long *on;  /* on-bridge interface rows */
+    /* where the modes' shapes do not reach every component (the decoupled in-plane and out-of-plane modes of a
+     * symmetric deck): structured, the on-bridge rows by component (onc, from onc_start[k]), the modes that reach
+     * component k (mcols + k N, mcol_n[k]), the modes by support pattern s = 1..7 (gmodes, from gstart[s]) and
+     * the on-bridge rows of the components of pattern s (grows + s (c i), grow_n[s]) */
+    int structured;
+    long *onc, onc_start[4], *mcols, mcol_n[3], *gmodes, gstart[9], *grows, grow_n[8];
+    /* and the modes the rows of S⁻¹ of each pattern's modes read (ik, from ik_start[s]: S⁻¹ of a symmetric deck
+     * under symmetric cars does not couple its in-plane and out-of-plane modes), set after each refresh */
+    long *ik, ik_start[9];
     double *X;   /* (N, 3, P): the bridge's q, v, a of the last step */
     double *PS;  /* (c i, 3, P): Φ [q v a] */
     double *WV;  /* (c, P, nin): the cars' input vectors, a row per sample */
@@ -1757,10 +1769,98 @@ static void bmm(const batch_work *bw, long m, const long *il, long kn, const lon
     table[(bw->pw == 8) + 2 * (kl == 0 && acs == 1)](m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, width);
 }
 
-/* Y = S⁻¹ B for the P columns of B (n, P) (Y and B distinct): one dense product with the inverse in s_inv */
+/* C += A B over the on-bridge rows of A (Φ, Φ' or Φ'' at the interface rows, (c i, N)): each component's rows over
+ * the modes that reach it, the other entries being exactly zero, so that each sum is the full sum's chain of
+ * multiply-adds without its zero terms — the same number to the bit */
+static void bmm_rows(const vbi_ctx *c, const batch_work *bw, const double *A, const double *B, long ldb, double *C,
+                     long ldc, long width) {
+    long nb = c->nb;
+    if (!bw->structured) { bmm(bw, bw->non, bw->on, nb, 0, A, nb, 1, B, ldb, C, ldc, width); return; }
+    for (int k = 0; k < 3; k++) {
+        long r0 = bw->onc_start[k], nr = bw->onc_start[k + 1] - r0, n = bw->mcol_n[k];
+        if (nr && n) bmm(bw, nr, bw->onc + r0, n, n == nb ? 0 : bw->mcols + k * nb, A, nb, 1, B, ldb, C, ldc, width);
+    }
+}
+
+/* C += Aᵀ B for the modes (C's rows) over the on-bridge interface rows (B's rows): the modes of each support
+ * pattern over the rows of the components they reach, in the rows' order (again each chain without its zeros) */
+static void bmm_modes(const vbi_ctx *c, const batch_work *bw, const double *A, const double *B, long ldb, double *C,
+                      long ldc, long width) {
+    long nb = c->nb, nrow = c->nc * c->ni;
+    if (!bw->structured) { bmm(bw, nb, 0, bw->non, bw->on, A, 1, nb, B, ldb, C, ldc, width); return; }
+    for (int s = 1; s < 8; s++) {
+        long m0 = bw->gstart[s], m = bw->gstart[s + 1] - m0, nr = bw->grow_n[s];
+        if (m && nr) bmm(bw, m, bw->gmodes + m0, nr, bw->grows + s * nrow, A, 1, nb, B, ldb, C, ldc, width);
+    }
+}
+
+/* The on-bridge rows of bw->on by component and by the components of each support pattern present */
+static void split_rows(batch_work *bw, long nrow) {
+    if (!bw->structured) return;
+    long q = 0;
+    for (int k = 0; k < 3; k++) {
+        bw->onc_start[k] = q;
+        for (long t = 0; t < bw->non; t++) if (bw->on[t] % 3 == k) bw->onc[q++] = bw->on[t];
+    }
+    bw->onc_start[3] = q;
+    for (int s = 1; s < 8; s++) {
+        long n = 0;
+        if (bw->gstart[s + 1] > bw->gstart[s])
+            for (long t = 0; t < bw->non; t++) if ((s >> (bw->on[t] % 3)) & 1) bw->grows[s * nrow + n++] = bw->on[t];
+        bw->grow_n[s] = n;
+    }
+}
+
+/* The support lists of the batch (bw->mcols, gmodes, gstart, structured) from c's mode_support */
+static void support_lists(const vbi_ctx *c, batch_work *bw) {
+    long nb = c->nb;
+    bw->structured = 0;
+    for (int k = 0; k < 3; k++) bw->mcol_n[k] = 0;
+    for (int s = 0; s < 9; s++) bw->gstart[s] = 0;
+    for (long n = 0; n < nb; n++) {
+        long m = c->mode_support ? c->mode_support[n] & 7 : 7;
+        bw->structured |= m != 7;
+        for (int k = 0; k < 3; k++) if ((m >> k) & 1) bw->mcols[k * nb + bw->mcol_n[k]++] = n;
+        bw->gstart[m + 1]++;
+    }
+    for (int s = 1; s < 9; s++) bw->gstart[s] += bw->gstart[s - 1];
+    long fill[8];
+    for (int s = 0; s < 8; s++) fill[s] = bw->gstart[s];
+    for (long n = 0; n < nb; n++) { long m = c->mode_support ? c->mode_support[n] & 7 : 7; bw->gmodes[fill[m]++] = n; }
+}
+
+static int same_support(const vbi_ctx *c0, const vbi_ctx *c) {
+    for (long n = 0; n < c0->nb; n++)
+        if ((c0->mode_support ? c0->mode_support[n] & 7 : 7) != (c->mode_support ? c->mode_support[n] & 7 : 7)) return 0;
+    return 1;
+}
+
+/* Y = S⁻¹ B for the P columns of B (n, P) (Y and B distinct): a product with the inverse in s_inv, each pattern's
+ * rows over the columns they hold nonzero (every one, unstructured: one dense product) */
 static void binv(const batch_work *bw, const double *inv, long n, const double *B, double *Y) {
     memset(Y, 0, sizeof(double) * n * bw->P);
-    bmm(bw, n, 0, n, 0, inv, n, 1, B, bw->P, Y, bw->P, bw->P);
+    if (!bw->structured) { bmm(bw, n, 0, n, 0, inv, n, 1, B, bw->P, Y, bw->P, bw->P); return; }
+    for (int s = 0; s < 8; s++) {
+        long m0 = bw->gstart[s], m = bw->gstart[s + 1] - m0, k0 = bw->ik_start[s], kn = bw->ik_start[s + 1] - k0;
+        if (m && kn) bmm(bw, m, bw->gmodes + m0, kn, kn == n ? 0 : bw->ik + k0, inv, n, 1, B, bw->P, Y, bw->P, bw->P);
+    }
+}
+
+/* bw->ik: for each support pattern's modes, the columns of S⁻¹ their rows hold nonzero (a NaN counts) */
+static void inverse_lists(const vbi_ctx *c, batch_work *bw) {
+    if (!bw->structured) return;
+    long nb = c->nb, q = 0;
+    for (int s = 0; s < 8; s++) {
+        bw->ik_start[s] = q;
+        long m0 = bw->gstart[s], m1 = bw->gstart[s + 1];
+        if (m1 > m0)
+            for (long k = 0; k < nb; k++) {
+                int any = 0;
+                for (long t = m0; t < m1 && !any; t++) any = c->s_inv[bw->gmodes[t] * nb + k] != 0.0;
+                if (any) bw->ik[q++] = k;
+            }
+    }
+    bw->ik_start[8] = q;
 }
 
 /* O (+)= W · WV car by car, all samples at once: B (c, P, kn) holds each sample's input vector of a car as a row
@@ -1811,9 +1911,9 @@ static void batch_r(const vbi_ctx *c, batch_work *bw) {
 
 /* U = Φ QB (zero off the bridge) */
 static void batch_phi_times(const vbi_ctx *c, batch_work *bw) {
-    long nb = c->nb, P = bw->P;
+    long P = bw->P;
     memset(bw->U, 0, sizeof(double) * c->nc * c->ni * P);
-    bmm(bw, bw->non, bw->on, nb, 0, c->phi, nb, 1, bw->QB, P, bw->U, P, P);
+    bmm_rows(c, bw, c->phi, bw->QB, P, bw->U, P, P);
 }
 
 /* as refine: QB += S0⁻¹ (HB − Λ QB + Φᵀ (R − D U)) */
@@ -1825,7 +1925,7 @@ static void batch_refine(const vbi_ctx *c, batch_work *bw) {
         bmm(bw, ni, 0, ni, 0, c->d_ii + car * c->d_stride, ni, 1, bw->U + car * ni * P, P, bw->T + car * ni * P, P, P);
     for (long j = 0; j < nc * ni * P; j++) bw->T[j] = bw->R[j] - bw->T[j];
     memset(bw->SQ, 0, sizeof(double) * nb * P);
-    bmm(bw, nb, 0, bw->non, bw->on, c->phi, 1, nb, bw->T, P, bw->SQ, P, P);
+    bmm_modes(c, bw, c->phi, bw->T, P, bw->SQ, P, P);
     for (long n = 0; n < nb; n++) {
         double lam = c->bridge_diag[n];
         for (long t = 0; t < P; t++) bw->SQ[n * P + t] = bw->SQ[n * P + t] + bw->HB[n * P + t] - lam * bw->QB[n * P + t];
@@ -2112,6 +2212,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     /* on-bridge interface rows */
     bw->non = 0;
     for (long a = 0; a < nrow; a++) if (c0->on_bridge[a / 3]) bw->on[bw->non++] = a;
+    split_rows(bw, nrow);
     /* convective terms: Φ', Φ'' at each interface row interpolated once (A1, A2: (c i, N)), then
      * (Φ' q, Φ' v) and Φ'' q of every sample as two products over the on-bridge rows */
     double *A1 = bw->A6, *A2 = bw->A6 + nrow * nb, *C1 = bw->C6, *C2 = bw->C6 + nrow * 2 * P;
@@ -2134,8 +2235,8 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
         memset(C2 + k * 3 * P, 0, sizeof(double) * 3 * P);
     }
     /* the rows of X are (q, v, a) × P: q and v are its first 2 P columns, q its first P */
-    bmm(bw, bw->non, bw->on, nb, 0, A1, nb, 1, bw->X, 3 * P, C1, 2 * P, 2 * P);
-    bmm(bw, bw->non, bw->on, nb, 0, A2, nb, 1, bw->X, 3 * P, C2, P, P);
+    bmm_rows(c0, bw, A1, bw->X, 3 * P, C1, 2 * P, 2 * P);
+    bmm_rows(c0, bw, A2, bw->X, 3 * P, C2, P, P);
     for (long j = 0; j < L; j++) {
         vbi_ctx *c = cs[live[j]];
         for (long q = 0; q < bw->non; q++) {
@@ -2149,7 +2250,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     /* Φ [q v a] */
     memset(bw->PS, 0, sizeof(double) * nrow * 3 * P);
     /* a row of PS is an interface row's (q, v, a) × P: (on rows, N) · (N, 3 P) */
-    bmm(bw, bw->non, bw->on, nb, 0, c0->phi, nb, 1, bw->X, 3 * P, bw->PS, 3 * P, 3 * P);
+    bmm_rows(c0, bw, c0->phi, bw->X, 3 * P, bw->PS, 3 * P, 3 * P);
     /* the cars' input vectors: each sample's as its single run builds it (padding zero), its state and Φ [q v a]
      * from the panels */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
@@ -2212,7 +2313,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     }
     batch_r(c0, bw);
     memcpy(bw->SQ, bw->HB, sizeof(double) * nb * P);
-    bmm(bw, nb, 0, bw->non, bw->on, c0->phi, 1, nb, bw->R, P, bw->SQ, P, P);
+    bmm_modes(c0, bw, c0->phi, bw->R, P, bw->SQ, P, P);
     binv(bw, c0->s_inv, nb, bw->SQ, bw->QB);
     batch_phi_times(c0, bw);
     batch_refine(c0, bw);
@@ -2277,7 +2378,8 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
                  && c->nm_update == c0->nm_update && c->nm_gain == c0->nm_gain && c->phi == c0->phi
                  && c->s_inv == c0->s_inv && c->piv == c0->piv && c->on_bridge == c0->on_bridge
                  && c->w_stride == c0->w_stride && c->wc_stride == c0->wc_stride && c->g_stride == c0->g_stride
-                 && c->d_stride == c0->d_stride && c->cp_val == c0->cp_val && c->t_solve == c0->t_solve;
+                 && c->d_stride == c0->d_stride && c->cp_val == c0->cp_val && c->t_solve == c0->t_solve
+                 && same_support(c0, c);
     }
     if (!shared)
         return advance_batch_each(cs, ns, n, dt, speeds, refresh_steps, speed_ref, has_contact, divergence_limit,
@@ -2292,7 +2394,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
                    + 4 * nb * pmax + nvf * pmax + 4 * nw * nc * pmax + 2 * nrow * nb + nrow * 3 * pmax
                    + nin * nc * pmax + rows * pmax;
     double *work = malloc(sizeof(double) * (size_t)doubles);
-    long *ints = malloc(sizeof(long) * (size_t)(nrow + 2 * ns));
+    long *ints = malloc(sizeof(long) * (size_t)(nrow + 2 * ns + 9 * nrow + 12 * nb));
     int *cstep = malloc(sizeof(int) * (size_t)ns);
     if (!work || !ints || !cstep) {
         free(work); free(ints); free(cstep);
@@ -2306,6 +2408,10 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
     bw.DZ = p; p += 4 * nw * nc * pmax; bw.A6 = p; p += 2 * nrow * nb; bw.C6 = p; p += nrow * 3 * pmax;
     bw.WT = p; p += nin * nc * pmax; bw.Y = p;
     bw.on = ints; long *live = ints + nrow;
+    bw.onc = live + 2 * ns; bw.grows = bw.onc + nrow; bw.mcols = bw.grows + 8 * nrow; bw.gmodes = bw.mcols + 3 * nb;
+    bw.ik = bw.gmodes + nb;
+    support_lists(c0, &bw);
+    inverse_lists(c0, &bw);
     int peaks_shared = 1;
     for (long s = 1; s < ns && peaks_shared; s++) peaks_shared = same_peak_inputs(c0, cs[s]);
     double time = scal[0], position = scal[1], speed = scal[2];
@@ -2331,6 +2437,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
             s_inv_valid = vbi_refresh(c0) == 0;
+            inverse_lists(c0, &bw);
             since = 0;
         }
         since += 1;

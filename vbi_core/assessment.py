@@ -481,11 +481,9 @@ def _peak_rows(shapes: np.ndarray) -> int:
     return max(1, _RESULT_IN_CACHE // max(1, shapes.shape[1]))
 
 
-def _columns(q: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """q[:, cols], without a copy where cols are all of q's columns in order (the usual case)."""
-    if cols.size == q.shape[1] and q.flags.c_contiguous and np.array_equal(cols, np.arange(cols.size)):
-        return q
-    return q[:, cols]
+def _cols_or_all(cols: np.ndarray, n_modes: int) -> np.ndarray | None:
+    """The modes a deck grid reads (its shapes' rows), or None where it reads all, in order."""
+    return None if np.array_equal(cols, np.arange(n_modes)) else cols
 
 
 def _deck_grid(br) -> dict:
@@ -541,8 +539,10 @@ class AssessmentSink(Sink):
         self.x_defl, self.span_of, self.v_cols, self.V = grid["x_defl"], grid["span_of"], grid["v_cols"], grid["V"]
         self.x_twist, self.t_cols, self.T = grid["x_twist"], grid["t_cols"], grid["T"]
         # deflection peaks per span, twist over the whole grid: the groups whose maxima deck() reports
-        self._w_peaks = GroupPeaks(self.V, self.span_of, _peak_rows(self.V))
-        self._twist_peaks = GroupPeaks(self.T, np.zeros(self.x_twist.size, int), _peak_rows(self.T))
+        n_modes = meta.bridge.n_modes
+        self._w_peaks = GroupPeaks(self.V, self.span_of, _peak_rows(self.V), _cols_or_all(self.v_cols, n_modes))
+        self._twist_peaks = GroupPeaks(self.T, np.zeros(self.x_twist.size, int), _peak_rows(self.T),
+                                       _cols_or_all(self.t_cols, n_modes))
         self.v_max = 0.0
         self._indices = None  # crossing_indices of the finished run (see indices())
         self._arrays = None  # arrays() of the finished run
@@ -695,25 +695,30 @@ class LockstepPeers:
 
 def _fold_deck_peaks(group: list) -> None:
     """The deck peaks of blocks of the same rows, one per sink of one deck grid ((sink, modal displacement)
-    pairs: a sink alone, or a lockstep batch's round): both grids' GroupPeaks, the chunks' ranges serving
-    both where they read the same modes in the same chunks."""
+    pairs: a sink alone, or a lockstep batch's round): both grids' GroupPeaks, the chunks' per-mode ranges of
+    every mode formed once for both where they cut the same chunks (each grid reads its own modes' columns of
+    them: the vertical modes for the deflection, the torsional ones for the twist)."""
     lead = group[0][0]
-    ranges = None
+    grids = []
     if lead.v_cols.size and lead.x_defl.size:
-        ranges = _fold_grid(lead._w_peaks, [(s._w_peaks, _columns(q, s.v_cols)) for s, q in group])
+        grids.append([s._w_peaks for s, _ in group])
     if lead.t_cols.size:
-        same = np.array_equal(lead.t_cols, lead.v_cols) and lead._twist_peaks.rows == lead._w_peaks.rows
-        _fold_grid(lead._twist_peaks, [(s._twist_peaks, _columns(q, s.t_cols)) for s, q in group],
-                   ranges if same else None)
+        grids.append([s._twist_peaks for s, _ in group])
+    ranges: dict[int, tuple] = {}
+    for peaks in grids:
+        rows = peaks[0].rows
+        if rows not in ranges:  # each block's own (stacking the blocks would copy them)
+            each = [chunk_ranges(q, rows) for _, q in group]
+            ranges[rows] = (each[0][0], np.stack([r[1] for r in each]), np.stack([r[2] for r in each]))
+        _fold_grid(peaks[0], [(p, q) for p, (_, q) in zip(peaks, group)], ranges[rows])
 
 
-def _fold_grid(first: GroupPeaks, members: list, ranges=None):
-    """GroupPeaks.add of each member's block (the same rows), the chunks' ranges and bounds formed for
-    all members at once; returns the ranges (reused by a grid of the same modes and chunks)."""
-    if ranges is None:  # each block's own (stacking the blocks would copy them)
-        each = [chunk_ranges(m_q, first.rows) for _, m_q in members]
-        ranges = (each[0][0], np.stack([r[1] for r in each]), np.stack([r[2] for r in each]))
+def _fold_grid(first: GroupPeaks, members: list, ranges) -> None:
+    """GroupPeaks.add of each member's block (the same rows), the chunks' bounds formed for all members at
+    once from ``ranges``: the members' blocks' chunk_ranges of every mode, stacked."""
     starts, hi, lo = ranges
+    if first.cols is not None:
+        hi, lo = hi[..., first.cols], lo[..., first.cols]
     # a block with non-finite values is evaluated whole by GroupPeaks.add: no bounds for it
     ok = np.flatnonzero(np.isfinite(hi).all(axis=(1, 2)) & np.isfinite(lo).all(axis=(1, 2)))
     n_c, k = hi.shape[1:]
@@ -724,7 +729,6 @@ def _fold_grid(first: GroupPeaks, members: list, ranges=None):
     for i, (peaks, m_q) in enumerate(members):
         r = row_of.get(i)
         peaks.add(m_q, (starts, hi[i], lo[i]), bounds=None if r is None else (upper[r], lower[r]))
-    return ranges
 
 
 def assessment_sink(full_rate: list) -> AssessmentSink:

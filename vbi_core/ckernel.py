@@ -254,6 +254,7 @@ class _Ctx(ctypes.Structure):
         ("cp_ptr", _LP), ("cp_col", _LP), ("cp_val", _DP), ("cp_stride", ctypes.c_long),
         ("t_solve", _DP), ("t_stride", ctypes.c_long),
         ("rec_index", _LP), ("rec_n", ctypes.c_long),
+        ("mode_support", _LP),
     ]
 
 
@@ -379,6 +380,7 @@ class KernelBinding:
                            ("tmp", max(n_c * n_i * n_b, n_c * n_i, 6 * n_b, 1))):
             self._set(name, np.zeros(size))
         self._set("on_bridge", np.ones(n_c * lay.n_wheelsets, dtype=self.keep["piv"].dtype))
+        self._set("mode_support", np.ascontiguousarray(st.mode_support, dtype=self.keep["piv"].dtype))
         self._bind_peak_inputs(st)
         self.bind_condensed(st.current_system)
 

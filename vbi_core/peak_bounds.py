@@ -56,11 +56,13 @@ def chunk_ranges(q: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 class GroupPeaks:
-    """Running ``max |q @ shapes|`` per point of ``shapes`` (modes × points), exact at each
-    group's maximum; ``groups[g]``: the group of point g (0, 1, ...)."""
+    """Running ``max |q[:, cols] @ shapes|`` per point of ``shapes`` (modes × points), exact at each
+    group's maximum; ``groups[g]``: the group of point g (0, 1, ...); ``cols``: the columns of the blocks q
+    that ``shapes``' modes are (None: all, in order)."""
 
-    def __init__(self, shapes: np.ndarray, groups: np.ndarray, rows: int):
+    def __init__(self, shapes: np.ndarray, groups: np.ndarray, rows: int, cols: np.ndarray | None = None):
         self.shapes = shapes
+        self.cols = None if cols is None else np.asarray(cols, dtype=np.intp)
         self.abs_shapes = np.abs(shapes)
         self.abs_col_sum_max = float(self.abs_shapes.sum(axis=0).max()) if shapes.size else 0.0
         groups = np.asarray(groups, dtype=int)
@@ -76,11 +78,12 @@ class GroupPeaks:
 
     def add(self, q: np.ndarray, ranges=None, bounds=None) -> None:
         """Take a block of steps (steps × modes); chunks start at 0, ``rows`` apart, as in the plain loop.
-        ``ranges``: :func:`chunk_ranges` of q for this ``rows``, where the caller has them; ``bounds``:
+        ``ranges``: :func:`chunk_ranges` of q[:, cols] for this ``rows``, where the caller has them; ``bounds``:
         ``_bounds`` of those ranges for these shapes (formed with other blocks' by the caller)."""
         if q.shape[0] == 0 or self.shapes.shape[1] == 0:
             return
-        starts, hi, lo = ranges if ranges is not None else chunk_ranges(q, self.rows)
+        starts, hi, lo = ranges if ranges is not None else chunk_ranges(
+            q if self.cols is None else q[:, self.cols], self.rows)
         if not (np.isfinite(hi).all() and np.isfinite(lo).all()):
             for a in starts:  # bounds of non-finite values prune nothing: evaluate, as the plain loop
                 self._evaluate(self._chunk(q, a))
@@ -123,7 +126,8 @@ class GroupPeaks:
     def _chunk(self, q: np.ndarray, start: int) -> np.ndarray:
         # column-major, as the plain loop's rows of q[:, cols] were: BLAS rounds a row-major
         # operand differently (in the last bit), which would move the peaks off the plain loop's
-        return np.asfortranarray(q[start:start + self.rows])
+        rows = q[start:start + self.rows]
+        return np.asfortranarray(rows if self.cols is None else rows[:, self.cols])
 
     def _evaluate(self, chunk: np.ndarray) -> None:
         # the plain loop's product on the plain loop's rows and layout: the same numbers to the bit

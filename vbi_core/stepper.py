@@ -43,6 +43,7 @@ from .system import (
     condense,
     mode_line,
     mode_slopes,
+    mode_support,
     static_state,
     track_line,
 )
@@ -64,6 +65,9 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
         return hit[1]
     modes = mode_line(bridge, lateral_lever_m=lateral_lever_m)
     tables = (modes, *mode_slopes(modes))
+    support = mode_support(*tables)
+    support.setflags(write=False)
+    tables = (*tables, support)
     if len(_MODE_TABLES) >= _MODE_TABLES_KEPT:
         _MODE_TABLES.pop(next(iter(_MODE_TABLES)))
     _MODE_TABLES[key] = (bridge, tables)  # the bridge itself is kept, so its id is not reused meanwhile
@@ -100,7 +104,7 @@ class Stepper:
         self.contact = build_contact_model(lay, self.static_wheelset_load_N, contact_table)
         self.half_gauge_m = float(contact_table.a_m) if contact_table is not None else 0.75
         self.r0_m = float(contact_table.r0_m) if contact_table is not None else 0.0
-        self.modes, self.mode_d1, self.mode_d2 = _mode_tables(bridge, bridge.rail_height_m + self.r0_m)
+        self.modes, self.mode_d1, self.mode_d2, self.mode_support = _mode_tables(bridge, bridge.rail_height_m + self.r0_m)
         self._n_modes = bridge.n_modes
         self._omega = np.asarray(bridge.omega_rad_s, float)
         self._zeta = np.asarray(bridge.damping_ratio, float)

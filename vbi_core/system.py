@@ -97,6 +97,19 @@ def mode_slopes(modes: UniformTable) -> tuple[UniformTable, UniformTable]:
     return UniformTable(modes.x0_m, modes.dx_m, d1), UniformTable(modes.x0_m, modes.dx_m, d2)
 
 
+def mode_support(*tables: UniformTable) -> np.ndarray:
+    """Per mode, the interface components its shapes reach: bit c (INTERFACE_Z, INTERFACE_ROLL, INTERFACE_Y)
+    set where some table (rows (3, N): :func:`mode_line`, :func:`mode_slopes`) is nonzero in that component.
+    A product over the modes of a wheel's row of component c may skip the modes without bit c: their
+    entries there are exactly zero (a frame's in-plane modes in the lateral rows, see
+    vbi_core.bridge.fe_frame.drop_decoupled), so each sum is the full one to the bit.  (N,) int64."""
+    n_modes = tables[0].base.shape[1] // 3
+    reach = np.zeros((3, n_modes), dtype=bool)
+    for t in tables:
+        reach |= np.any(t.base.reshape(t.base.shape[0], 3, n_modes) != 0.0, axis=0)
+    return (reach * (1 << np.arange(3))[:, None]).sum(axis=0).astype(np.int64)
+
+
 def track_line(irregularity, half_gauge_m: float) -> UniformTable | None:
     """Irregularity rows (3, 3): interface component (z, roll, y) × derivative
     order (value, d/dx, d²/dx²), from a tabulated irregularity; flattened to 9."""

@@ -54,8 +54,10 @@ def test_deck_peaks_of_a_real_run_equal_the_plain_evaluation_to_the_bit():
     sink, modal = AssessmentSink(), _ModalBlocks()
     simulate(sc, progress=False, keep_history=False, every_step_sinks=[sink, modal])
     deck = sink.deck()
-    w = _plain(modal.blocks, sink.V, _peak_rows(sink.V))
-    t = _plain(modal.blocks, sink.T, _peak_rows(sink.T))
+    # each grid reads its own modes (the vertical ones, the torsional ones: the others' shapes there are zero)
+    assert 0 < sink.v_cols.size < sink.meta.bridge.n_modes and 0 < sink.t_cols.size < sink.meta.bridge.n_modes
+    w = _plain([q[:, sink.v_cols] for q in modal.blocks], sink.V, _peak_rows(sink.V))
+    t = _plain([q[:, sink.t_cols] for q in modal.blocks], sink.T, _peak_rows(sink.T))
     spans = _group_max(w, sink.span_of)
     assert len(spans) == 3 and spans.min() > 0
     np.testing.assert_array_equal(_group_max(sink.w_abs, sink.span_of), spans)

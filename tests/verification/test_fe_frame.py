@@ -160,6 +160,28 @@ def test_paper_bridge_modal_bridge(paper):
     assert table[2].split()[:2] == ["1", f"{paper.omega_rad_s[0]:.4f}"] and "lateral" in table[2]
 
 
+def test_decoupled_components_of_the_paper_frame_are_exact_zeros_and_only_round_off_is_dropped(paper):
+    # the frame is symmetric about its vertical plane: an in-plane mode has no deck lateral motion or roll and an
+    # out-of-plane one no vertical motion, except for the eigen-solver's round-off, which modes_along_track drops
+    # (set to exactly zero) so that the solver's products may skip those modes; the raw shapes are the reference
+    from vbi_core.bridge.fe_frame import DECOUPLED_TOL
+
+    model, eig = paper.metadata["fe_model"], paper.metadata["fe_modes"]
+    raw = deck_displacement(model, eig.shapes, paper.x_m, model.deck_line()[0])  # (n_x, 3, N), not cleaned
+    kept = np.stack([paper.vertical, paper.lateral, paper.torsion], axis=1)
+    scale = np.abs(raw).max(axis=(0, 2))  # each component's largest over all modes
+    dropped = np.all(kept == 0.0, axis=0)  # (3, N)
+    assert dropped.sum() >= paper.n_modes - 2  # nearly every mode is in-plane or out-of-plane
+    assert not dropped.all(axis=0).any()  # no mode lost all its deck motion
+    for c in range(3):
+        assert np.abs(raw[:, c, dropped[c]]).max() <= DECOUPLED_TOL * scale[c]
+        np.testing.assert_array_equal(kept[:, c, ~dropped[c]], raw[:, c, ~dropped[c]])
+        # a clear gap: what is kept is far above round-off
+        assert np.abs(raw[:, c, ~dropped[c]]).max(axis=0).min() > 1e3 * DECOUPLED_TOL * scale[c]
+    vertical = [k == "vertical" for k in paper.kinds]
+    assert np.all(dropped[1:, vertical]) and not np.any(dropped[0, vertical])
+
+
 def test_modes_along_track_match_sine():
     m, _ = ss_beam()
     b = modes_along_track(m, solve_modes(m, n_modes=10))

@@ -255,6 +255,39 @@ def test_lockstep_samples_equal_their_single_runs(n_samples):
     assert np.nanmax(np.abs(a - b)) > 1.0
 
 
+def test_lockstep_products_over_the_modes_each_row_meets_equal_the_full_products_to_the_bit():
+    # the simple spans' vertical, lateral and torsional modes: each interface component's rows of Φ meet only
+    # some modes (vbi_core.system.mode_support), and the batch's products skip the others, whose entries are
+    # zero; each sum is then the full sum without its zero terms, so a batch told that every mode reaches every
+    # component (the full products) gives the same numbers to the bit
+    from vbi_core.lockstep import LockstepBatch
+
+    base = load_scenario("train-simple-span").with_overrides(duration_s=1.2)
+
+    def run(full: bool):
+        preps = [prepare(base.with_value("irregularity.seed", 60 + s)) for s in range(5)]
+        assert len(np.unique(preps[0].stepper.mode_support)) == 3  # z only, y only, roll and y
+        batch = LockstepBatch([p.stepper for p in preps])
+        if full:
+            for p in preps:
+                binding = p.stepper._kernel
+                binding._set("mode_support", np.full(p.stepper.dims.n_modes, 7, dtype=binding.keep["piv"].dtype))
+        batch.restart_peaks()
+        batch.capture()
+        rows = {s: [] for s in range(len(preps))}
+        batch.advance(base.dt_s, np.full(preps[0].n_steps, base.speed_at(0.0)), every=1,
+                      on_block=lambda s, b: rows[s].append(np.array(b.data["modal_displacement"])))
+        assert not batch.failures and batch.shared_products
+        return [(p.stepper.state.copy(), p.stepper.peaks(), np.concatenate(rows[s])) for s, p in enumerate(preps)]
+
+    for (state, peaks, q), (state_f, peaks_f, q_f) in zip(run(False), run(True)):
+        assert np.abs(q).max() > 0.0
+        np.testing.assert_array_equal(q, q_f)
+        np.testing.assert_array_equal(state, state_f)
+        for name in peaks:
+            np.testing.assert_array_equal(peaks[name], peaks_f[name])
+
+
 def test_a_large_lockstep_batch_shares_its_products():
     # more samples than the bounded per-object cache holds entries (each sample's set-up binds factors of its
     # own condensed system): when the factors lived there, the lead's were pushed out and rebuilt for the

@@ -785,6 +785,30 @@ def deck_displacement(model: FrameModel, u, x_m, deck_elements=None) -> np.ndarr
     return out[:, :, 0] if single else out
 
 
+#: a component (uz, uy, rx) of a mode whose largest magnitude along the deck is at most this fraction of that
+#: component's largest over all modes is taken as zero: the eigen-solver's round-off of a motion the structure
+#: does not couple to the mode (the out-of-plane part of an in-plane mode of a frame symmetric about its
+#: vertical plane: 4e-12 on the paper-2014 frame, whose smallest coupled component is 4e-4)
+DECOUPLED_TOL = 1e-9
+
+
+def drop_decoupled(shapes: np.ndarray, tol: float = DECOUPLED_TOL) -> np.ndarray:
+    """``shapes`` (n_x, 3, N) with every (component, mode) at or below ``tol`` of its component's largest set to
+    exactly zero, where the mode keeps a component above it (a mode that barely moves the deck line at all, a
+    girder's longitudinal sway, is left as it is: a mode file holds no mode without deck motion).  A decoupled
+    component then reads as zero in every table made from it, and the solver's products over the modes a
+    wheel's vertical or lateral row meets skip the modes it does not meet (:func:`vbi_core.system.mode_support`);
+    the responses move by far less than the solver's own tolerances."""
+    peak = np.abs(shapes).max(axis=0)  # (3, N)
+    noise = peak <= tol * peak.max(axis=1, keepdims=True)
+    noise &= ~noise.all(axis=0)
+    if not noise.any():
+        return shapes
+    out = np.array(shapes, dtype=float, copy=True)
+    out[:, noise] = 0.0
+    return out
+
+
 def modes_along_track(
     model: FrameModel,
     eig: FrameModes,
@@ -836,6 +860,7 @@ def modes_along_track(
     S = deck_displacement(model, eig.shapes, x, ids)  # (n_x, 3, N)
     if S.ndim == 2:
         S = S[:, :, None]
+    S = drop_decoupled(S)
     w = eig.omega_rad_s
     if damping_ratios is not None:
         z = np.broadcast_to(np.asarray(damping_ratios, float), w.shape).copy()
@@ -915,6 +940,8 @@ def point_load_on_deck(
 
 
 __all__ = [
+    "DECOUPLED_TOL",
+    "drop_decoupled",
     "BeamSection",
     "BeamElement",
     "FrameModel",
