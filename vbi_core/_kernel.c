@@ -1811,6 +1811,9 @@ static void split_rows(batch_work *bw, long nrow) {
     }
 }
 
+/* the components mode n reaches (bits z, roll, y) */
+static inline long mode_pattern(const vbi_ctx *c, long n) { return c->mode_support ? c->mode_support[n] & 7 : 7; }
+
 /* The support lists of the batch (bw->mcols, gmodes, gstart, structured) from c's mode_support */
 static void support_lists(const vbi_ctx *c, batch_work *bw) {
     long nb = c->nb;
@@ -1818,7 +1821,7 @@ static void support_lists(const vbi_ctx *c, batch_work *bw) {
     for (int k = 0; k < 3; k++) bw->mcol_n[k] = 0;
     for (int s = 0; s < 9; s++) bw->gstart[s] = 0;
     for (long n = 0; n < nb; n++) {
-        long m = c->mode_support ? c->mode_support[n] & 7 : 7;
+        long m = mode_pattern(c, n);
         bw->structured |= m != 7;
         for (int k = 0; k < 3; k++) if ((m >> k) & 1) bw->mcols[k * nb + bw->mcol_n[k]++] = n;
         bw->gstart[m + 1]++;
@@ -1826,12 +1829,11 @@ static void support_lists(const vbi_ctx *c, batch_work *bw) {
     for (int s = 1; s < 9; s++) bw->gstart[s] += bw->gstart[s - 1];
     long fill[8];
     for (int s = 0; s < 8; s++) fill[s] = bw->gstart[s];
-    for (long n = 0; n < nb; n++) { long m = c->mode_support ? c->mode_support[n] & 7 : 7; bw->gmodes[fill[m]++] = n; }
+    for (long n = 0; n < nb; n++) bw->gmodes[fill[mode_pattern(c, n)]++] = n;
 }
 
 static int same_support(const vbi_ctx *c0, const vbi_ctx *c) {
-    for (long n = 0; n < c0->nb; n++)
-        if ((c0->mode_support ? c0->mode_support[n] & 7 : 7) != (c->mode_support ? c->mode_support[n] & 7 : 7)) return 0;
+    for (long n = 0; n < c0->nb; n++) if (mode_pattern(c0, n) != mode_pattern(c, n)) return 0;
     return 1;
 }
 
