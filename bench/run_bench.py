@@ -183,12 +183,35 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     print(f"  fastest repeats (a quiet core): yardstick {r['best_yardstick_us_per_step']:.0f}, time loop "
           f"{r['best_time_loop_us_per_step']:.1f}, lockstep {r['best_lockstep_us_per_sample_step']:.1f} us/step")
     out.append({"benchmark": "time loop, yardstick, lockstep", "machine": cs.machine(), **r})
-    # batches of the size vbi campaign forms for a campaign of many crossings
-    c = cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else MAX_BATCH)
+    # batches of the size vbi campaign forms for a campaign of many crossings, in turn with the code before
+    # issue 11 running the same crossings (its yardstick, measured in this run: bench/pre_issue.py)
+    import pre_issue
+
+    cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
+    rounds = 1 if quick else 3
+    runs, old = [], []
+    with pre_issue.OldTree() as tree:
+        for _ in range(rounds):
+            runs.append(cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else MAX_BATCH))
+            if tree.error is None:
+                old.append(tree.crossings_per_core_minute(n=2 if quick else 6, cpu=cpu))
+    c = dict(runs[-1])
+    for key in ("unbatched_crossings_per_core_minute", "batched_crossings_per_core_minute"):
+        c[key] = statistics.median(r[key] for r in runs)
+        c[key.replace("crossings", "runs_of_crossings")] = [r[key] for r in runs]
     print(f"  montecarlo-paper-2014 crossings ({c['crossing_steps']} steps, rows as the campaign writes them) "
-          f"per core-minute: {c['unbatched_crossings_per_core_minute']:.2f} one by one, "
-          f"{c['batched_crossings_per_core_minute']:.2f} in lockstep batches of {c['batch']} "
-          f"(before issue 11, commit 7591b6b: 28-30; goal >= 10x)")
+          f"per core-minute, median of {rounds}: {c['unbatched_crossings_per_core_minute']:.2f} one by one, "
+          f"{c['batched_crossings_per_core_minute']:.2f} in lockstep batches of {c['batch']}")
+    if old:
+        ratios = [r["batched_crossings_per_core_minute"] / o for r, o in zip(runs, old)]
+        c.update(pre_issue_commit=pre_issue.PRE_ISSUE, pre_issue_crossings_per_core_minute=old,
+                 batched_over_pre_issue=ratios, batched_over_pre_issue_median=statistics.median(ratios))
+        print(f"  the code before issue 11 ({pre_issue.PRE_ISSUE}) in turn, the same crossings one by one: "
+              + ", ".join(f"{o:.1f}" for o in old) + " per core-minute; batched / pre-issue, pair by pair: "
+              + ", ".join(f"{x:.1f}x" for x in ratios) + f" (median {statistics.median(ratios):.1f}x; goal >= 10x)")
+    else:
+        print(f"  (no pre-issue yardstick: {tree.error}; session 4 measured 27.4-30.5 at {pre_issue.PRE_ISSUE}; "
+              "goal >= 10x)")
     out.append({"benchmark": "crossings per core-minute", **c})
     if not quick:
         m = cs.run_memory("paper-2014", 20.0, 80.0)
