@@ -188,7 +188,7 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     import pre_issue
 
     cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
-    rounds = 1 if quick else 3
+    rounds = 1 if quick else 5
     runs, old = [], []
     with pre_issue.OldTree() as tree:
         for _ in range(rounds):
