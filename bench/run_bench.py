@@ -16,6 +16,7 @@ import json
 import os
 import pstats
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -194,7 +195,10 @@ def _time_loop_figures(quick: bool) -> list[dict]:
         for _ in range(rounds):
             runs.append(cs.crossings_per_core_minute("montecarlo-paper-2014", samples=2 if quick else MAX_BATCH))
             if tree.error is None:
-                old.append(tree.crossings_per_core_minute(n=2 if quick else 6, cpu=cpu))
+                try:
+                    old.append(tree.crossings_per_core_minute(n=2 if quick else 6, cpu=cpu))
+                except (RuntimeError, OSError, ValueError, subprocess.TimeoutExpired) as exc:  # the bench goes on
+                    tree.error, old = str(exc), []
     c = dict(runs[-1])
     for key in ("unbatched_crossings_per_core_minute", "batched_crossings_per_core_minute"):
         c[key] = statistics.median(r[key] for r in runs)
@@ -202,7 +206,7 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     print(f"  montecarlo-paper-2014 crossings ({c['crossing_steps']} steps, rows as the campaign writes them) "
           f"per core-minute, median of {rounds}: {c['unbatched_crossings_per_core_minute']:.2f} one by one, "
           f"{c['batched_crossings_per_core_minute']:.2f} in lockstep batches of {c['batch']}")
-    if old:
+    if old and tree.error is None:
         ratios = [r["batched_crossings_per_core_minute"] / o for r, o in zip(runs, old)]
         c.update(pre_issue_commit=pre_issue.PRE_ISSUE, pre_issue_crossings_per_core_minute=old,
                  batched_over_pre_issue=ratios, batched_over_pre_issue_median=statistics.median(ratios))
