@@ -156,7 +156,7 @@ def _dispatch(argv: list[str] | None) -> int:
 
 
 def _interrupted(exc: KeyboardInterrupt) -> int:
-    from .outputs import Terminated
+    from vbi_core.interrupts import Terminated
 
     what = "terminated" if isinstance(exc, Terminated) else "interrupted"
     print(f"vbi: {what}; no partial output was left", file=sys.stderr)

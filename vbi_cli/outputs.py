@@ -50,7 +50,6 @@ import uuid
 from pathlib import Path
 
 from vbi_core.errors import VbiError
-from vbi_core.interrupts import Terminated, install_signal_handlers, interruptible
 from vbi_core.interrupts import signals_held as _signals_held
 from vbi_core.interrupts import uninterrupted as _uninterrupted
 
@@ -60,7 +59,7 @@ LOCK_TAG = ".vbi-lock"
 RUN_FILES = ("summary.json", "histories.nc", MARKER, "report.html")  # report.html: vbi report DIR (issue 15)
 FOLDER_RECORDINGS = ("--rosbag",)
 
-__all__ = ["OutputUnit", "check_outputs", "Terminated", "MARKER", "install_signal_handlers", "interruptible"]
+__all__ = ["OutputUnit", "check_outputs", "MARKER"]
 
 
 # ------------------------------------------------------------------ atomic exchange of two paths

@@ -1,7 +1,7 @@
 """SIGINT and SIGTERM as exceptions, and critical sections they wait for.
 
-A command installs the handlers (:func:`install_signal_handlers` or
-:func:`interruptible`): SIGINT raises KeyboardInterrupt, SIGTERM :class:`Terminated`
+A command installs the handlers (:func:`install_signal_handlers`; vbi_cli.main does for every
+command): SIGINT raises KeyboardInterrupt, SIGTERM :class:`Terminated`
 (a KeyboardInterrupt), so that every ``finally`` cleans up.  Inside
 :func:`signals_held` a signal is only noted and raised when the section ends: what
 creates a temporary and what removes it run there, so that an interrupt never falls
@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import signal
 
-__all__ = ["Terminated", "install_signal_handlers", "interruptible", "signals_held", "uninterrupted"]
+__all__ = ["Terminated", "install_signal_handlers", "signals_held", "uninterrupted"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -61,16 +61,6 @@ def install_signal_handlers():
         _CRITICAL["pending"] = None
 
     return restore
-
-
-@contextlib.contextmanager
-def interruptible():
-    """Inside, SIGTERM is handled like SIGINT (see :func:`install_signal_handlers`)."""
-    restore = install_signal_handlers()
-    try:
-        yield
-    finally:
-        restore()
 
 
 @contextlib.contextmanager
