@@ -68,7 +68,11 @@ class OldTree:
         tar_path.write_bytes(archive.stdout)
         tree = tmp / "tree"
         with tarfile.open(tar_path) as tar:
-            tar.extractall(tree, filter="data")  # our own history's files; no links out of the folder
+            # our own history's files; where tarfile has extraction filters (3.11.4 on), no links out of the folder
+            if hasattr(tarfile, "data_filter"):
+                tar.extractall(tree, filter="data")
+            else:
+                tar.extractall(tree)
         tar_path.unlink()
         shutil.copy(ROOT / "campaigns" / "builtin" / f"{CAMPAIGN}.toml", tree / "campaigns" / "builtin")
         self.path = tree

@@ -38,8 +38,8 @@ __all__ = ["batch_key", "group_tasks", "default_batch_size", "run_batch"]
 
 #: the largest batch formed by default: the lockstep kernel holds a product's columns in 8-wide
 #: vectors, two or three to a pass over the shared matrices; on paper-2014 (Xeon, 2 MB L2) the
-#: µs per sample-step were 9.4 / 9.8 / 7.7 / 8.6 / 8.2 / 9.7 for 8 / 12 / 16 / 20 / 24 / 28
-#: samples and 18–19 for 32 (past the caches)
+#: µs per sample-step were 9.4 / 9.8 / 7.7 / 8.6 / 8.2 / 9.5 for 8 / 12 / 16 / 20 / 24 / 32
+#: samples (past the caches from 20 on)
 MAX_BATCH = 16
 
 

@@ -2229,6 +2229,8 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
         const double *b1 = c0->mode_d1_base + i * 3 * nb, *e1 = b1 + 3 * nb;
         const double *b2 = c0->mode_d2_base + i * 3 * nb, *e2 = b2 + 3 * nb;
         double *a1 = A1 + k * 3 * nb, *a2 = A2 + k * 3 * nb;
+        /* whole rows even where the products read only each component's modes (structured): the pass is bound
+         * by moving the table rows, which it reads all of either way (interpolating only those entries: 1.00x) */
         for (long n = 0; n < 3 * nb; n++) {
             a1[n] = b1[n] + f * (e1[n] - b1[n]);
             a2[n] = b2[n] + f * (e2[n] - b2[n]);
