@@ -218,9 +218,9 @@ def sperling_from_histories(records: list, dt_s: float, directions: list, band_h
     """:func:`sperling_from_history` of each record (``directions[i]`` that of ``records[i]``).
 
     The records of one length (after dropping their non-finite values) are transformed in one
-    2-D call, and only the DFT lines in the band are formed (:func:`rfft_lines`): pocketfft
-    runs the same plan, operation by operation, on each row of a batch as on a single record,
-    so each record's index is the same with any other records beside it (checked)."""
+    2-D call, and only the DFT lines in the band are formed (:func:`rfft_lines`, which takes
+    records of a like size two to a complex transform: each record's lines are its own to
+    round-off, not to the bit, of what it would get alone)."""
     finite = [_centred(a) for a in records]
     out = [float("nan")] * len(records)
     for n, rows in _by_length(finite).items():
@@ -232,33 +232,76 @@ def sperling_from_histories(records: list, dt_s: float, directions: list, band_h
     return out
 
 
+#: the largest ratio of two records' peaks that share one complex transform (rfft_lines): the smaller's lines
+#: then carry round-off of the larger's size, at most ~1e-13 of its own largest line
+PAIR_SCALE_RATIO = 100.0
+
+
 def rfft_lines(x: np.ndarray, lines: np.ndarray) -> np.ndarray:
-    """``rfft(x, axis=-1)[..., lines]`` (lines ascending, within 0..n/2).
+    """``rfft(x, axis=-1)[..., lines]`` (lines ascending, within 0..n/2), to round-off.
 
     A crossing's record length often has a large prime factor (20 675 = 5² · 827, 20 674 =
     2 · 10 337), for which pocketfft's real transform runs a generic radix or Bluestein at the
     full length.  Sperling needs only the lines of its band (~8 % of them at 1 kHz): for such a
-    length they are formed as one chirp-z transform over the band (Bluestein restricted to the
-    lines wanted: a convolution of length n + M − 1 by FFT, 0.66× the time for 16 records of
-    20 675 values), its chirps from phases reduced exactly in integers so the lines stay the
-    plain transform's to round-off (a test holds them to 1e-12 of the largest)."""
+    length they are formed as chirp-z transforms (Bluestein restricted to the lines wanted: a
+    convolution of length n + M − 1 by FFT), their chirps from phases reduced exactly in
+    integers so the lines stay the plain transform's to round-off (a test holds them to 1e-12
+    of the largest).  Two real records of a like size (peaks within PAIR_SCALE_RATIO) go into
+    one complex record a + i b, whose lines ±k give both (A_k = (Z_k + conj Z_−k) / 2, B_k =
+    (Z_k − conj Z_−k) / 2i): one transform over −k_max .. k_max for two records, 0.55× the time
+    of one over the band each for 16 records of 20 675 values."""
     x = np.asarray(x, float)
     n = x.shape[-1]
     lines = np.asarray(lines, dtype=np.int64)
     fft = _fft()
     if lines.size == 0 or fft.next_fast_len(n, real=True) == n or 4 * lines.size > n:
         return fft.rfft(x, axis=-1)[..., lines]
-    k0, m = int(lines[0]), int(lines[-1] - lines[0] + 1)
+    rows = x.reshape(-1, n)
+    out = np.empty((rows.shape[0], lines.size), complex)
+    pairs, alone = _pair_rows(rows)
+    if pairs.size:
+        k1 = int(lines[-1])
+        z = _chirp_z(rows[pairs[:, 0]] + 1j * rows[pairs[:, 1]], -k1, 2 * k1 + 1)
+        plus, minus = z[:, lines + k1], np.conj(z[:, k1 - lines])
+        out[pairs[:, 0]] = 0.5 * (plus + minus)
+        out[pairs[:, 1]] = -0.5j * (plus - minus)
+    if alone.size:
+        k0 = int(lines[0])
+        out[alone] = _chirp_z(rows[alone], k0, int(lines[-1]) - k0 + 1)[:, lines - k0]
+    return out.reshape(*x.shape[:-1], lines.size)
+
+
+def _pair_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pairs (p, 2), alone): the rows two by two in the order of their peaks where a pair's peaks are within
+    PAIR_SCALE_RATIO (an all-zero row pairs with none but another, so its lines stay exactly zero), the rest alone."""
+    peak = np.max(np.abs(rows), axis=1) if rows.shape[1] else np.zeros(rows.shape[0])
+    order = np.argsort(peak, kind="stable")
+    pairs, alone, i = [], [], 0
+    while i < order.size:
+        a = order[i]
+        if i + 1 < order.size and peak[order[i + 1]] <= PAIR_SCALE_RATIO * peak[a]:
+            pairs.append((a, order[i + 1]))
+            i += 2
+        else:
+            alone.append(a)
+            i += 1
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2), np.array(alone, dtype=np.int64)
+
+
+def _chirp_z(x: np.ndarray, k0: int, m: int) -> np.ndarray:
+    """Lines k0 .. k0 + m − 1 (k0 may be negative: the lines n + k) of the DFT of each row of x (real or complex)."""
+    n = x.shape[-1]
+    fft = _fft()
     pre, kernel_hat, post = _band_chirps(n, k0, m)
     y = fft.fft(x * pre, n=kernel_hat.size, axis=-1)
     y *= kernel_hat
     y = fft.ifft(y, axis=-1, overwrite_x=True)
-    return (y[..., n - 1:n - 1 + m] * post)[..., lines - k0]
+    return y[..., n - 1:n - 1 + m] * post
 
 
 @functools.lru_cache(maxsize=8)
 def _band_chirps(n: int, k0: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The chirp-z factors of lines k0 .. k0 + m − 1 of an n-point DFT: ``X_k = W^{k²/2} Σ_j
+    """The chirp-z factors of lines k0 .. k0 + m − 1 (k0 may be negative) of an n-point DFT: ``X_k = W^{k²/2} Σ_j
     (x_j W^{j²/2}) W^{-(k-j)²/2}``, W = e^{-2πi/n} (jk = (j² + k² − (k − j)²) / 2); the same
     for every record of this length and band (a campaign's crossings), so kept."""
     fft = _fft()

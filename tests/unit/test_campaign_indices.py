@@ -97,15 +97,31 @@ def test_band_lines_of_the_chirp_z_transform_are_the_real_transforms():
 
     from vbi_core.assessment import rfft_lines
 
+    # records of like size share one complex transform (pairs), others go alone: rows scaled over 10 decades
+    # and an all-zero row, each held to its own largest line; an odd count leaves one record without a partner
     rng = np.random.default_rng(5)
+    scales = np.array([1.0, 3.0, 1e5, 2e5, 1e10, 0.0, 0.5])
     for n in (4, 6, 1000, 20675, 2 * 10337, 1001):
-        x = rng.standard_normal((3, n))
+        x = rng.standard_normal((scales.size, n)) * scales[:, None]
         lines = np.unique(np.r_[0, 1, np.arange(2, n // 2 + 1, max(1, n // 50)), n // 2])
         want = fft.rfft(x, axis=-1)[:, lines]
         got = rfft_lines(x, lines)
         assert got.shape == want.shape
-        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), n
-        assert np.array_equal(rfft_lines(x[1], lines), got[1]), n  # a record alone: the same numbers
+        for r in range(scales.size):
+            assert np.abs(got[r] - want[r]).max() <= 1e-12 * np.abs(want[r]).max(), (n, r)
+        assert not got[5].any(), n  # the zero record: exactly zero lines
+        alone = rfft_lines(x[1], lines)
+        assert np.abs(alone - want[1]).max() <= 1e-12 * np.abs(want[1]).max(), n
+
+
+def test_records_of_like_size_share_a_transform_and_others_do_not():
+    from vbi_core.assessment import PAIR_SCALE_RATIO, _pair_rows
+
+    rows = np.array([[1.0, -2.0], [0.0, 0.0], [150.0, 0.0], [-3.0, 1.0], [1e4, 1.0], [2.5, 0.0]])
+    pairs, alone = _pair_rows(rows)
+    # peaks 2, 0, 150, 3, 1e4, 2.5: in order 0 (zero: alone), 2 & 2.5, 3 & 150, 1e4 alone
+    assert PAIR_SCALE_RATIO == 100.0
+    assert sorted(map(tuple, pairs.tolist())) == [(0, 5), (3, 2)] and sorted(alone.tolist()) == [1, 4]
 
 
 def test_sperling_of_several_records_at_once_is_each_records_own():
@@ -126,8 +142,9 @@ def test_sperling_of_several_records_at_once_is_each_records_own():
     F = {"vertical": _F_vertical, "lateral": _F_lateral}
     for k, ((f, amp), d) in enumerate(zip(sines + [sines[0], (5.0, 0.5)], directions)):
         assert out[k] == pytest.approx(0.896 * ((100 * amp) ** 3 * F[d](f) / f) ** 0.1, rel=1e-9), k
-        assert out[k] == indices.sperling_from_history(records[k], dt, d), k
-    assert out[3] == out[0] and math.isnan(out[5])
+        # alone, the record has no partner in its transform: the same index to round-off
+        assert out[k] == pytest.approx(indices.sperling_from_history(records[k], dt, d), rel=1e-12), k
+    assert out[3] == pytest.approx(out[0], rel=1e-12) and math.isnan(out[5])
 
 
 def test_deck_filter_keeps_frequencies_up_to_the_cutoff():
