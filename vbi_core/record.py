@@ -154,6 +154,13 @@ def carbody_slots(lay) -> np.ndarray:
     return slots
 
 
+#: captured steps per block: a block's responses are a few numpy calls whatever its length, so longer
+#: blocks spend less per step (paper-2014, crossings per core-minute against 512: 1.058 / 1.044 for 1024 /
+#: 2048 in lockstep batches of 16, 1.033 / 1.051 one by one; medians of 6 pairs), up to where a block's
+#: rows (~220 doubles each) leave the caches; every consumer that needs rows sooner flushes (the FMU, the live node)
+BLOCK_ROWS = 1024
+
+
 class Recorder:
     """Collects the state of consecutive steps and turns them into samples.
 
@@ -161,7 +168,7 @@ class Recorder:
     attributes only; with the C kernel the kernel itself copies each step's
     buffers into the block (``stepper.kernel_capture``)."""
 
-    def __init__(self, stepper, block_steps: int = 512):
+    def __init__(self, stepper, block_steps: int = BLOCK_ROWS):
         self.st = stepper
         lay = stepper.layout
         br = stepper.bridge
