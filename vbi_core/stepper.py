@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import OrderedDict
 
 import numpy as np
 from scipy.linalg.lapack import dgetrf, dgetri
@@ -73,6 +74,26 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     _MODE_TABLES[key] = (bridge, tables)  # the bridge itself is kept, so its id is not reused meanwhile
     return tables
 
+# Condensed systems of recent (train, bridge, contact table, dt, speed): the samples of a campaign
+# share all five, so each builds the same matrices (~2.6 ms on paper-2014); a stepper takes the
+# one built at exactly its inputs (the same numbers as its own) where there is one.
+_CONDENSED: OrderedDict = OrderedDict()
+_CONDENSED_KEPT = 16
+
+
+def _shared_condensed(st: "Stepper", dt_s: float, speed_ref_m_s: float) -> CondensedSystem:
+    key = (id(st.layout), id(st.bridge), id(st._contact_table), dt_s, speed_ref_m_s)
+    hit = _CONDENSED.get(key)
+    if hit is not None and hit[0] is st.layout and hit[1] is st.bridge and hit[2] is st._contact_table:
+        _CONDENSED.move_to_end(key)
+        return hit[3]
+    sys_ = condense(st.layout, st.contact, st._omega, st._zeta, dt_s, speed_ref_m_s)
+    _CONDENSED[key] = (st.layout, st.bridge, st._contact_table, sys_)  # the objects kept: their ids not reused
+    while len(_CONDENSED) > _CONDENSED_KEPT:
+        _CONDENSED.popitem(last=False)
+    return sys_
+
+
 __all__ = ["Stepper", "Sample"]
 
 
@@ -102,6 +123,7 @@ class Stepper:
         lay = self.layout
         q_static, self.static_wheelset_load_N = per_object("static_state", lay, static_state)
         self.contact = build_contact_model(lay, self.static_wheelset_load_N, contact_table)
+        self._contact_table = contact_table
         self.half_gauge_m = float(contact_table.a_m) if contact_table is not None else 0.75
         self.r0_m = float(contact_table.r0_m) if contact_table is not None else 0.0
         self.modes, self.mode_d1, self.mode_d2, self.mode_support = _mode_tables(bridge, bridge.rail_height_m + self.r0_m)
@@ -341,8 +363,7 @@ class Stepper:
         if sys_ is None:
             if len(self._cache) > 16:
                 self._cache.clear()
-            sys_ = condense(self.layout, self.contact, self._omega, self._zeta, dt_s,
-                            max(speed_m_s, CREEP_SPEED_FLOOR_M_S))
+            sys_ = _shared_condensed(self, dt_s, max(speed_m_s, CREEP_SPEED_FLOOR_M_S))
             self._cache[key] = sys_
         self._cur = sys_
         self.s_inv_valid = False  # the bridge matrix belongs to the old matrices

@@ -10,7 +10,7 @@ from vbi_core.bridge.simple_span import simple_spans
 from vbi_core.contact import cone_table, s1002_uic60
 from vbi_core.errors import SimulationError
 from vbi_core.stepper import Stepper
-from vbi_core.vehicle_library import PAPER_CAR_23DOF, make_train, moving_force
+from vbi_core.vehicle_library import PAPER_CAR_23DOF, car_23dof, make_train, moving_force
 from vbi_core.wheel_rail import LinearisedContact, WheelRailParameters, contact_forces
 
 BEAM = dict(E_Pa=3.5e10, I_vertical_m4=1.3901, I_lateral_m4=1.3901, J_torsion_m4=1.0, mass_per_m_kg=18358.0)
@@ -61,3 +61,36 @@ def test_wheelset_shifted_left_is_steered_back_to_the_right():
     res = contact_forces(table, par, np.array([3e-3]), np.zeros(1), np.zeros(1), np.zeros(1), 20.0, np.zeros(1))
     assert res.lateral_N[0] < 0  # gravitational stiffness pushes it right
     assert res.yaw_moment_N_m[0] < 0  # rolling-radius difference yaws it to head right
+
+
+def test_steppers_of_one_train_bridge_and_speed_share_their_condensed_system():
+    # the samples of a campaign: the same train, bridge, contact table, dt and speed build one system, and
+    # each stepper steps exactly as one built alone (the shared system is the one condense makes for its
+    # inputs); a speed that rounds to the same key but differs, or another dt, gets a system of its own
+    from vbi_core import stepper as stepper_module
+
+    train = make_train([car_23dof()])
+    bridge = simple_spans([30.0], **BEAM, n_vertical=3, n_lateral=2, n_torsion=1, damping_ratio=0.02, start_m=0.0,
+                          polar_radius_of_gyration_m=2.5)
+    table = cone_table()
+
+    def build(speed=20.0, dt=1e-3):
+        return Stepper(train, bridge, contact_table=table, speed_m_s=speed, dt_s=dt, start_position_m=-5.0)
+
+    stepper_module._CONDENSED.clear()
+    alone = build()
+    for _ in range(300):
+        alone.step(1e-3, 20.0)
+    a, b = build(), build()
+    assert a.current_system is b.current_system is alone.current_system
+    assert build(speed=20.0 + 1e-9).current_system is not a.current_system
+    assert build(dt=5e-4).current_system is not a.current_system
+    for _ in range(300):
+        a.step(1e-3, 20.0)
+    stepper_module._CONDENSED.clear()
+    fresh = build()  # its own system, built anew
+    assert fresh.current_system is not a.current_system
+    for _ in range(300):
+        fresh.step(1e-3, 20.0)
+    assert np.array_equal(a.state, alone.state) and np.array_equal(fresh.state, alone.state)
+    assert np.abs(alone.state[0]).max() > 0  # the car moved
