@@ -1762,10 +1762,22 @@ typedef struct {
 typedef void (*mm_fn)(long, const long *, long, const long *, const double *, long, long, const double *, long,
                       double *, long, long);
 
-/* through a table: the panel kernels are compiled once each, for any arguments (not specialised per call site) */
+/* whether the list l[0..n) is one run l[0], l[0] + 1, .. */
+static inline int is_run(const long *l, long n) {
+    if (!l || n <= 0) return 0;
+    for (long t = 1; t < n; t++) if (l[t] != l[0] + t) return 0;
+    return 1;
+}
+
+/* through a table: the panel kernels are compiled once each, for any arguments (not specialised per call site).
+ * A list of rows or of k that is one run (the stepper holds each support pattern's modes side by side:
+ * vbi_core.stepper.mode_order) is taken as offsets, so that the product runs on the dense kernels (the same
+ * chains of multiply-adds; the indirect ones take 1.25x the time per multiply-add) */
 static void bmm(const batch_work *bw, long m, const long *il, long kn, const long *kl, const double *A, long ars,
                 long acs, const double *B, long ldb, double *C, long ldc, long width) {
     static mm_fn const table[4] = {mm4, mm8, mm4d, mm8d};
+    if (is_run(kl, kn)) { A += kl[0] * acs; B += kl[0] * ldb; kl = 0; }
+    if (is_run(il, m)) { A += il[0] * ars; C += il[0] * ldc; il = 0; }
     table[(bw->pw == 8) + 2 * (kl == 0 && acs == 1)](m, il, kn, kl, A, ars, acs, B, ldb, C, ldc, width);
 }
 

@@ -135,13 +135,14 @@ def _station_shapes(bridge) -> tuple[np.ndarray, np.ndarray]:
     return vertical, lateral
 
 
-def recorded_columns(lay, slots: np.ndarray, n_modes: int) -> np.ndarray:
+def recorded_columns(lay, slots: np.ndarray, mode_columns: np.ndarray) -> np.ndarray:
     """(5 c + N,) the state columns a recorder keeps (StepDims.n_recorded): each car body's coordinates
-    (CARBODY_COORDS; a car without one repeats its first column, which no response reads), then the modes."""
+    (CARBODY_COORDS; a car without one repeats its first column, which no response reads), then the modes in
+    the bridge's order (``mode_columns``: the state's modal column of each, Stepper.mode_columns)."""
     n_c, n_f = lay.n_cars, lay.n_free
     cars = np.arange(n_c)[:, None] * n_f
     body = (cars + np.where(slots >= 0, slots, 0)).ravel()
-    return np.concatenate([body, n_c * n_f + np.arange(n_modes)]).astype(np.int64)
+    return np.concatenate([body, n_c * n_f + np.asarray(mode_columns)]).astype(np.int64)
 
 
 def carbody_slots(lay) -> np.ndarray:
@@ -175,7 +176,7 @@ class Recorder:
         self.block_steps = block_steps
         self.station_vertical, self.station_lateral = station_shapes(br)
         self.carbody_slots = carbody_slots(lay)
-        self.columns = recorded_columns(lay, self.carbody_slots, stepper.dims.n_modes)
+        self.columns = recorded_columns(lay, self.carbody_slots, stepper.mode_columns)
         self._rows = _Rows(block_steps, stepper.dims, self.columns)
         self._capture_c = stepper.kernel_capture(self._rows) if block_steps > 1 else None
 

@@ -39,6 +39,7 @@ from .system import (
     Z_ROLL_RATE,
     CarLayout,
     CondensedSystem,
+    UniformTable,
     build_contact_model,
     build_layout,
     condense,
@@ -67,22 +68,48 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     modes = mode_line(bridge, lateral_lever_m=lateral_lever_m)
     tables = (modes, *mode_slopes(modes))
     support = mode_support(*tables)
-    support.setflags(write=False)
-    tables = (*tables, support)
+    order = mode_order(support)
+    if np.any(order != np.arange(order.size)):
+        modes = _reordered(modes, order)
+        tables = (modes, *mode_slopes(modes))  # np.gradient column by column: the same columns, reordered
+        support = support[order]
+    for a in (support, order):
+        a.setflags(write=False)
+    tables = (*tables, support, order)
     if len(_MODE_TABLES) >= _MODE_TABLES_KEPT:
         _MODE_TABLES.pop(next(iter(_MODE_TABLES)))
     _MODE_TABLES[key] = (bridge, tables)  # the bridge itself is kept, so its id is not reused meanwhile
     return tables
 
-# Condensed systems of recent (train, bridge, contact table, dt, speed): the samples of a campaign
-# share all five, so each builds the same matrices (~2.6 ms on paper-2014); a stepper takes the
-# one built at exactly its inputs (the same numbers as its own) where there is one.
+
+#: the rank of each support pattern (bits z, roll, y: vbi_core.system.mode_support) in the stepper's mode
+#: order: the modes of a pattern side by side, and those of z (1, 3, 7, 5) and of y (7, 5, 4, 6) each one
+#: run, so are those of roll where no mode reaches y without roll (a symmetric frame: 1, then 6)
+_PATTERN_RANK = np.array([7, 0, 6, 1, 4, 3, 5, 2])
+
+
+def mode_order(support: np.ndarray) -> np.ndarray:
+    """The stepper's order of the bridge's modes: position i holds mode ``order[i]``, by support pattern
+    (:data:`_PATTERN_RANK`), in the bridge's order within a pattern.  Where every mode reaches every
+    component (a mode file with round-off in its decoupled components) it is the bridge's own."""
+    return np.argsort(_PATTERN_RANK[np.asarray(support) & 7], kind="stable")
+
+
+def _reordered(table: UniformTable, order: np.ndarray) -> UniformTable:
+    """A mode table (rows (3, N)) with its modes in ``order``."""
+    rows = table.base[1:-1].reshape(table.n, 3, -1)[:, :, order]
+    return UniformTable(table.x0_m, table.dx_m, rows.reshape(table.n, -1))
+
+
+# Condensed systems of recent (train, bridge and its mode order, contact table, dt, speed): the samples
+# of a campaign share all of them, so each builds the same matrices (~2.6 ms on paper-2014); a stepper
+# takes the one built at exactly its inputs (the same numbers as its own) where there is one.
 _CONDENSED: OrderedDict = OrderedDict()
 _CONDENSED_KEPT = 16
 
 
 def _shared_condensed(st: "Stepper", dt_s: float, speed_ref_m_s: float) -> CondensedSystem:
-    key = (id(st.layout), id(st.bridge), id(st._contact_table), dt_s, speed_ref_m_s)
+    key = (id(st.layout), id(st.bridge), st.mode_order.tobytes(), id(st._contact_table), dt_s, speed_ref_m_s)
     hit = _CONDENSED.get(key)
     if hit is not None and hit[0] is st.layout and hit[1] is st.bridge and hit[2] is st._contact_table:
         _CONDENSED.move_to_end(key)
@@ -126,10 +153,16 @@ class Stepper:
         self._contact_table = contact_table
         self.half_gauge_m = float(contact_table.a_m) if contact_table is not None else 0.75
         self.r0_m = float(contact_table.r0_m) if contact_table is not None else 0.0
-        self.modes, self.mode_d1, self.mode_d2, self.mode_support = _mode_tables(bridge, bridge.rail_height_m + self.r0_m)
+        # the modes in the stepper's own order (mode_order: each support pattern's modes side by side, so that
+        # a product over the modes a wheel's row meets is one run of them): the tables, Λ and the state's modal
+        # coordinates; what leaves the stepper (the recorder's columns, bridge_state) is in the bridge's order
+        (self.modes, self.mode_d1, self.mode_d2, self.mode_support,
+         self.mode_order) = _mode_tables(bridge, bridge.rail_height_m + self.r0_m)
+        #: the stepper's column of each of the bridge's modes
+        self.mode_columns = np.argsort(self.mode_order)
         self._n_modes = bridge.n_modes
-        self._omega = np.asarray(bridge.omega_rad_s, float)
-        self._zeta = np.asarray(bridge.damping_ratio, float)
+        self._omega = np.asarray(bridge.omega_rad_s, float)[self.mode_order]
+        self._zeta = np.asarray(bridge.damping_ratio, float)[self.mode_order]
         self._external = bool(external_irregularity)
         if self._external:
             self.irregularity = StreamingIrregularity()
@@ -207,8 +240,10 @@ class Stepper:
         return lambda k: fn(ref, k)
 
     def station_shapes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(stations, modes) vertical and lateral mode shapes at the bridge's output stations."""
-        return station_shapes(self.bridge)
+        """(stations, modes) vertical and lateral mode shapes at the bridge's output stations, the modes in the
+        stepper's order (the kernel's peaks read them against the state)."""
+        vertical, lateral = station_shapes(self.bridge)
+        return vertical[:, self.mode_order], lateral[:, self.mode_order]
 
     # ------------------------------------------------------------------ the time loop
     @property
@@ -348,8 +383,8 @@ class Stepper:
 
     @property
     def bridge_state(self) -> np.ndarray:
-        """(3, N) modal displacement, velocity, acceleration (a view)."""
-        return self.state[:, self._n_vf :]
+        """(3, N) modal displacement, velocity, acceleration, the modes in the bridge's order (a copy)."""
+        return self.state[:, self._n_vf :][:, self.mode_columns]
 
     # ------------------------------------------------------------------ setup
     def _condensed(self, dt_s: float, speed_m_s: float) -> CondensedSystem:

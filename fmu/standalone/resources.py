@@ -23,6 +23,7 @@ import struct
 import numpy as np
 
 from vbi_core.constants import CREEP_SPEED_FLOOR_M_S, DIVERGENCE_LIMIT, SPEED_REBUILD_TOLERANCE
+from vbi_core.record import station_shapes
 from vbi_core.system import MODE_TABLE_DX_M
 
 MAGIC = b"VBIRES1\n"
@@ -148,16 +149,21 @@ def model_entries(prep, variables: list[dict], *, model_identifier: str) -> dict
     e["offsets"] = lay.wheelset_offsets_m
     e["fe_x"] = br.x_m
     e["fe_vertical"], e["fe_lateral"], e["fe_torsion"] = br.vertical, br.lateral, br.torsion
-    sv, sl = st.station_shapes()
+    # the engine makes its own mode tables from the FE shapes, in the bridge's order of the modes: every modal
+    # entry in that order (the stepper holds its modes in its own, Stepper.mode_order)
+    sv, sl = station_shapes(br)
     e["station_vertical"] = sv.reshape(len(br.stations), br.n_modes)
     e["station_lateral"] = sl.reshape(len(br.stations), br.n_modes)
     e["mass_e"], e["damping_e"], e["stiffness_e"], e["load_e"] = (lay.mass_e, lay.damping_e, lay.stiffness_e,
                                                                   lay.load_e)
     e["free_valid"] = lay.free_valid.astype(float)
-    e["omega"], e["zeta"] = st._omega, st._zeta
+    e["omega"], e["zeta"] = np.asarray(br.omega_rad_s, float), np.asarray(br.damping_ratio, float)
     e["carbody_slot"] = st.carbody_slots[:, :2].astype(np.int64)
     e["ws_valid"] = lay.wheelset_valid.astype(float)
-    e["state0"] = st.buffers.state
+    state0 = st.buffers.state.copy()
+    n_vf = lay.n_cars * lay.n_free
+    state0[:, n_vf:] = state0[:, n_vf:][:, st.mode_columns]
+    e["state0"] = state0
     valid = np.asarray(meta.wheelset_valid, bool)
     contact = valid & np.asarray(lay.lateral_contact, bool)
     dofs = valid & np.asarray(meta.car_has_dofs, bool)[:, None]

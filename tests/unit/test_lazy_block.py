@@ -109,7 +109,9 @@ def test_a_block_holds_the_car_bodies_and_modes_of_the_stepper_state():
     block = rec.flush()
     lay, state = st.layout, st.state
     n_vf = lay.n_cars * lay.n_free
-    np.testing.assert_array_equal(block.data["modal_displacement"][-1], state[0, n_vf:])
+    # the stepper holds its modes in its own order (Stepper.mode_order); the block's are the bridge's
+    assert not np.array_equal(st.mode_order, np.arange(st.dims.n_modes))
+    np.testing.assert_array_equal(block.data["modal_displacement"][-1][st.mode_order], state[0, n_vf:])
     checked = 0
     for c, av in enumerate(lay.assembled):
         for k, coord in enumerate(CARBODY_COORDS):

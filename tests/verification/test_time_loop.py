@@ -160,6 +160,35 @@ def test_varying_speed_time_loop_equals_the_numpy_step(numpy_path):
     assert len(st._cache) >= 5  # many rebuilds happened (the cache holds at most 17)
 
 
+def test_the_steppers_own_mode_order_is_invisible_outside(numpy_path, monkeypatch):
+    # the stepper holds each support pattern's modes side by side (vbi_core.stepper.mode_order; the simple
+    # spans: vertical, then lateral, then torsional modes, where the bridge interleaves them by frequency) and
+    # everything that leaves it is in the bridge's order: the C path so, against the numpy step run in the
+    # bridge's own order, every output field, every peak and the modal state
+    from vbi_core import stepper as stepper_module
+
+    sc = load_scenario("train-simple-span").with_overrides(duration_s=1.5)
+    stepper_module._MODE_TABLES.clear()
+    try:
+        st_c, hist_c, peaks_c = _run(sc, every_step_history=True)
+        n = st_c.dims.n_modes
+        assert st_c.kernel == "c" and not np.array_equal(st_c.mode_order, np.arange(n))
+        monkeypatch.setattr(stepper_module, "mode_order", lambda support: np.arange(len(support)))
+        stepper_module._MODE_TABLES.clear()
+        with numpy_path:
+            st_n, hist_n, peaks_n = _run(sc, every_step_history=True)
+        assert st_n.kernel == "numpy" and np.array_equal(st_n.mode_order, np.arange(n))
+    finally:
+        stepper_module._MODE_TABLES.clear()
+    assert np.abs(hist_n["modal_displacement"]).max() > 0
+    for field in hist_n:
+        _assert_close(field, hist_c[field], hist_n[field], sc.dt_s)
+    for name in _PEAK_FIELDS:
+        _assert_close(_peak_field(name), getattr(peaks_c, name), getattr(peaks_n, name), sc.dt_s)
+    for row in range(3):
+        _assert_close("accel" if row == 2 else "state", st_c.bridge_state[row], st_n.bridge_state[row], sc.dt_s)
+
+
 def _external_run(seed: int, chunks: int, substeps: int):
     """The FMU's pattern: push the irregularity at the leading wheelset, advance substeps."""
     sc = load_scenario("train-simple-span").with_overrides(duration_s=1.0)
