@@ -162,6 +162,14 @@ static void gather_rows(const double *base, long ncol, double t, double *dst) {
     for (long j = 0; j < ncol; j++) dst[j] = (e[j] - b[j]) * f + b[j];
 }
 
+/* gather_rows of the n columns from base's first of rows `stride` long */
+static void gather_run(const double *base, long stride, long n, double t, double *dst) {
+    long i = (long)t;
+    double f = t - (double)i;
+    const double *b = base + i * stride, *e = b + stride;
+    for (long j = 0; j < n; j++) dst[j] = (e[j] - b[j]) * f + b[j];
+}
+
 /* columns k and k + 1 of a row updated by pivot rows k, k + 1 with multipliers f0, f1: they restart from
  * zero at their own pivot (the identity's columns).  Set after the row's pass, as a scalar store just before
  * it would stall the pass's wide loads of the same line (a store is not forwarded to a wider load). */
@@ -442,28 +450,49 @@ static void prefetch_track_row(const vbi_ctx *c, double x, double speed) {
     }
 }
 
+/* The modes each interface component (z, roll, y) reaches, as one run [lo, hi): from the first to the last mode
+ * with its bit in mode_support (vbi_core.system.mode_support).  The stepper holds each support pattern's modes
+ * side by side (vbi_core.stepper.mode_order), so on a symmetric deck the run is exactly the modes that reach the
+ * component (paper-2014: z the 31 in-plane modes, roll and y the 39 out-of-plane ones); any modes inside it
+ * without the bit have exactly zero entries there.  A product over a component's rows then runs over its run
+ * only: the table rows' other entries are zero, and so stay Φ's (every writer writes zero or the run).
+ * Without mode_support (the standalone FMU): every mode. */
+typedef struct { long lo[3], hi[3]; } mode_runs;
+
+static mode_runs runs_of(const vbi_ctx *c) {
+    mode_runs r;
+    long nb = c->nb;
+    for (int k = 0; k < 3; k++) { r.lo[k] = c->mode_support ? nb : 0; r.hi[k] = c->mode_support ? 0 : nb; }
+    if (c->mode_support)
+        for (long n = 0; n < nb; n++)
+            for (int k = 0; k < 3; k++)
+                if ((c->mode_support[n] >> k) & 1) { if (n < r.lo[k]) r.lo[k] = n; r.hi[k] = n + 1; }
+    for (int k = 0; k < 3; k++) if (r.hi[k] < r.lo[k]) r.lo[k] = r.hi[k] = 0;
+    return r;
+}
+
 /* Two wheelsets' three rows of Φ at fractional table indices ta, tb into da, db (as gather_rows), and while
  * they are in registers the rows' dot products with the bridge's q, v, a of the last step into psa, psb
  * (3 × 3 each).  Two at once: each load of q, v, a serves both (the pass is bound by its loads); a lone
  * wheelset passes itself twice, its second copy into scratch. */
-static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restrict da, double *restrict db,
-                          double *restrict psa, double *restrict psb) {
+static void gather_state2(const vbi_ctx *c, const mode_runs *mr, double ta, double tb, double *restrict da,
+                          double *restrict db, double *restrict psa, double *restrict psb) {
     long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, ia = (long)ta, ib = (long)tb;
     double fa = ta - (double)ia, fb = tb - (double)ib;
     const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
     const double *ba = c->mode_base + ia * 3 * nb, *ea = ba + 3 * nb;
     const double *bb = c->mode_base + ib * 3 * nb, *eb = bb + 3 * nb;
 #ifdef VBI_ZMM
-    /* the three components in one pass: each load of q, v, a serves 18 sums */
+    /* each component over its run of modes: each load of q, v, a serves its 6 sums */
     {
         __m512d s[18];
         for (int j = 0; j < 18; j++) s[j] = _mm512_setzero_pd();
         __m512d vfa = _mm512_set1_pd(fa), vfb = _mm512_set1_pd(fb);
-        for (long n = 0; n < nb; n += 8) {
-            __mmask8 m = nb - n >= 8 ? 0xff : tail_mask(nb);
-            __m512d q = _mm512_maskz_loadu_pd(m, qn + n), v = _mm512_maskz_loadu_pd(m, vn + n);
-            __m512d a = _mm512_maskz_loadu_pd(m, an + n);
-            _Pragma("GCC unroll 3") for (int comp = 0; comp < 3; comp++) {
+        for (int comp = 0; comp < 3; comp++)
+            for (long n = mr->lo[comp], hi = mr->hi[comp]; n < hi; n += 8) {
+                __mmask8 m = hi - n >= 8 ? 0xff : tail_mask(hi - n);
+                __m512d q = _mm512_maskz_loadu_pd(m, qn + n), v = _mm512_maskz_loadu_pd(m, vn + n);
+                __m512d a = _mm512_maskz_loadu_pd(m, an + n);
                 long o = comp * nb + n;
                 __m512d b0 = _mm512_maskz_loadu_pd(m, ba + o), b1 = _mm512_maskz_loadu_pd(m, bb + o);
                 __m512d pa = _mm512_fmadd_pd(_mm512_sub_pd(_mm512_maskz_loadu_pd(m, ea + o), b0), vfa, b0);
@@ -476,7 +505,6 @@ static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restri
                 s[10 + 3 * comp] = _mm512_fmadd_pd(pb, v, s[10 + 3 * comp]);
                 s[11 + 3 * comp] = _mm512_fmadd_pd(pb, a, s[11 + 3 * comp]);
             }
-        }
         _mm512_storeu_pd(psa, hsum8(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]));
         psa[8] = _mm512_reduce_add_pd(s[8]);
         _mm512_storeu_pd(psb, hsum8(s[9], s[10], s[11], s[12], s[13], s[14], s[15], s[16]));
@@ -489,7 +517,7 @@ static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restri
         double *dac = da + comp * nb, *dbc = db + comp * nb;
         double sa0 = 0.0, sa1 = 0.0, sa2 = 0.0, sb0 = 0.0, sb1 = 0.0, sb2 = 0.0;
         _Pragma("omp simd reduction(+:sa0,sa1,sa2,sb0,sb1,sb2)")
-        for (long n = 0; n < nb; n++) {
+        for (long n = mr->lo[comp]; n < mr->hi[comp]; n++) {
             double q = qn[n], v = vn[n], a = an[n];
             double pa = (eac[n] - bac[n]) * fa + bac[n], pb = (ebc[n] - bbc[n]) * fb + bbc[n];
             dac[n] = pa; sa0 += pa * q; sa1 += pa * v; sa2 += pa * a;
@@ -504,7 +532,8 @@ static void gather_state2(const vbi_ctx *c, double ta, double tb, double *restri
  * deck): Φ' and Φ'' interpolated and dotted with the bridge's q, v in one pass, without storing them, and added
  * into their track state ga, gb (3 × 3 each; gb NULL: a lone wheelset, passed twice).  Two at once as
  * gather_state2. */
-static void convective2(const vbi_ctx *c, double ta, double tb, double speed, double accel, double *ga, double *gb) {
+static void convective2(const vbi_ctx *c, const mode_runs *mr, double ta, double tb, double speed, double accel,
+                        double *ga, double *gb) {
     long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb, ia = (long)ta, ib = (long)tb;
     double fa = ta - (double)ia, fb = tb - (double)ib;
     const double *qn = c->state + nvf, *vn = qn + ntot; /* bridge q, v of the last step */
@@ -518,8 +547,8 @@ static void convective2(const vbi_ctx *c, double ta, double tb, double speed, do
         const double *pb1 = b1 + comp * nb, *pb1e = pb1 + 3 * nb, *pb2 = b2 + comp * nb, *pb2e = pb2 + 3 * nb;
         __m512d s[12];
         for (int j = 0; j < 12; j++) s[j] = _mm512_setzero_pd();
-        for (long n = 0; n < nb; n += 8) {
-            __mmask8 m = nb - n >= 8 ? 0xff : tail_mask(nb);
+        for (long n = mr->lo[comp], hi = mr->hi[comp]; n < hi; n += 8) {
+            __mmask8 m = hi - n >= 8 ? 0xff : tail_mask(hi - n);
             __m512d x = _mm512_maskz_loadu_pd(m, qn + n), y = _mm512_maskz_loadu_pd(m, vn + n);
             __m512d r;
             r = _mm512_maskz_loadu_pd(m, pa1 + n); s[0] = _mm512_fmadd_pd(r, x, s[0]); s[2] = _mm512_fmadd_pd(r, y, s[2]);
@@ -554,7 +583,7 @@ static void convective2(const vbi_ctx *c, double ta, double tb, double speed, do
         double a1q = 0.0, a1qe = 0.0, a1v = 0.0, a1ve = 0.0, a2q = 0.0, a2qe = 0.0;
         double b1q = 0.0, b1qe = 0.0, b1v = 0.0, b1ve = 0.0, b2q = 0.0, b2qe = 0.0;
         _Pragma("omp simd reduction(+:a1q,a1qe,a1v,a1ve,a2q,a2qe,b1q,b1qe,b1v,b1ve,b2q,b2qe)")
-        for (long n = 0; n < nb; n++) {
+        for (long n = mr->lo[comp]; n < mr->hi[comp]; n++) {
             double x = qn[n], y = vn[n];
             a1q += pa1[n] * x; a1qe += pa1e[n] * x; a1v += pa1[n] * y; a1ve += pa1e[n] * y;
             a2q += pa2[n] * x; a2qe += pa2e[n] * x;
@@ -574,13 +603,13 @@ static void convective2(const vbi_ctx *c, double ta, double tb, double speed, do
 }
 
 /* The same dot products for rows of Φ already gathered (a lockstep batch's shared rows) */
-static void phi_state_rows(const vbi_ctx *c, const double *rows, double *ps) {
+static void phi_state_rows(const vbi_ctx *c, const mode_runs *mr, const double *rows, double *ps) {
     long nb = c->nb, nvf = c->nc * c->nf, ntot = nvf + nb;
     const double *qn = c->state + nvf, *vn = qn + ntot, *an = vn + ntot;
     for (long comp = 0; comp < 3; comp++) {
         const double *p = rows + comp * nb; double s0 = 0.0, s1 = 0.0, s2 = 0.0;
         _Pragma("omp simd reduction(+:s0,s1,s2)")
-        for (long n = 0; n < nb; n++) { s0 += p[n] * qn[n]; s1 += p[n] * vn[n]; s2 += p[n] * an[n]; }
+        for (long n = mr->lo[comp]; n < mr->hi[comp]; n++) { s0 += p[n] * qn[n]; s1 += p[n] * vn[n]; s2 += p[n] * an[n]; }
         ps[comp * 3] = s0; ps[comp * 3 + 1] = s1; ps[comp * 3 + 2] = s2;
     }
 }
@@ -590,6 +619,7 @@ static void phi_state_rows(const vbi_ctx *c, const double *rows, double *ps) {
  * last step (phi_state, for vbi_solve) and (unless external) the track state. */
 static void kinematics(vbi_ctx *c, double position, double speed, double accel, int external_track, int gather_modes) {
     long nrows = c->nc * c->nw, nb = c->nb;
+    mode_runs mr = runs_of(c);
     /* the on-bridge wheelsets and their table indices, for the passes that take two at a time */
     long on_k[nrows + 1]; double on_t[nrows + 1]; long non = 0;
     for (long k = 0; k < nrows; k++) {
@@ -604,7 +634,7 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
             prefetch_mode_rows(c, x, speed, tk);
         }
         if (!on) for (long j = 0; j < 9; j++) c->phi_state[k * 9 + j] = 0.0;
-        else if (!gather_modes) phi_state_rows(c, c->phi + k * 3 * nb, c->phi_state + k * 9);
+        else if (!gather_modes) phi_state_rows(c, &mr, c->phi + k * 3 * nb, c->phi_state + k * 9);
         if (!external_track) {
             track_at(c, k, x, speed, accel);
             prefetch_track_row(c, x, speed);
@@ -619,9 +649,9 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
         long ka = on_k[m], kb = m + 1 < non ? on_k[m + 1] : -1;
         double ta = on_t[m], tb = kb >= 0 ? on_t[m + 1] : ta;
         if (gather_modes)
-            gather_state2(c, ta, tb, c->phi + ka * 3 * nb, kb >= 0 ? c->phi + kb * 3 * nb : scratch,
+            gather_state2(c, &mr, ta, tb, c->phi + ka * 3 * nb, kb >= 0 ? c->phi + kb * 3 * nb : scratch,
                           c->phi_state + ka * 9, kb >= 0 ? c->phi_state + kb * 9 : scratch + 3 * nb);
-        convective2(c, ta, tb, speed, accel, c->track + ka * 9, kb >= 0 ? c->track + kb * 9 : NULL);
+        convective2(c, &mr, ta, tb, speed, accel, c->track + ka * 9, kb >= 0 ? c->track + kb * 9 : NULL);
     }
 }
 
@@ -826,20 +856,27 @@ static void car_matvec(const vbi_ctx *c, const double *wv, double *outv) {
     }
 }
 
-/* u = Φ q over the on-bridge runs of interface rows, 0 elsewhere */
-static void phi_times(vbi_ctx *c, const long *run, long nrun, const double *q) {
+/* u = Φ q over rows a0..a1 of one run of interface rows (a0 a wheelset's first): each component's rows (every third)
+ * over the component's run of modes */
+static void phi_rows_times(vbi_ctx *c, const mode_runs *mr, long a0, long a1, const double *q) {
     long nb = c->nb;
-    memset(c->u, 0, sizeof(double) * c->nc * c->ni);
-    for (long m = 0; m < nrun; m++) {
-        long a0 = run[2 * m], n = run[2 * m + 1] - a0;
-        dots(q, nb, 1, c->phi + a0 * nb, nb, n, nb, c->u + a0, 0, 1, 0);
+    for (int comp = 0; comp < 3; comp++) {
+        long lo = mr->lo[comp], k = mr->hi[comp] - lo;
+        if (k > 0) dots(q + lo, nb, 1, c->phi + (a0 + comp) * nb + lo, 3 * nb, (a1 - a0) / 3, k, c->u + a0 + comp, 0, 3, 0);
+        else for (long a = a0 + comp; a < a1; a += 3) c->u[a] = 0.0;
     }
 }
 
+/* u = Φ q over the on-bridge runs of interface rows, 0 elsewhere */
+static void phi_times(vbi_ctx *c, const mode_runs *mr, const long *run, long nrun, const double *q) {
+    memset(c->u, 0, sizeof(double) * c->nc * c->ni);
+    for (long m = 0; m < nrun; m++) phi_rows_times(c, mr, run[2 * m], run[2 * m + 1], q);
+}
+
 /* u = Φ q; q_f = out_q − G u */
-static void recover(vbi_ctx *c, const long *run, long nrun, const double *q, double *qf) {
+static void recover(vbi_ctx *c, const mode_runs *mr, const long *run, long nrun, const double *q, double *qf) {
     long ni = c->ni, nf = c->nf, rows = nf + ni;
-    phi_times(c, run, nrun, q);
+    phi_times(c, mr, run, nrun, q);
     /* G u as blocks of products (the cars side by side against the one G of identical cars): each row of G alone
      * is a short dot (i long) waiting on its one sum */
     double gu[c->nc * nf];
@@ -853,55 +890,60 @@ static void recover(vbi_ctx *c, const long *run, long nrun, const double *q, dou
     }
 }
 
-/* rhs += Φᵀ v (v over all interface rows), four rows at a time so that rhs is loaded and stored once for four */
-static void phi_t(const vbi_ctx *c, const long *run, long nrun, const double *v, double *restrict rhs) {
+/* rhs += Φᵀ v (v over all interface rows): each component's rows (every third of a run) over the component's run of
+ * modes, four rows at a time so that rhs is loaded and stored once for four */
+static void phi_t(const vbi_ctx *c, const mode_runs *mr, const long *run, long nrun, const double *v, double *restrict rhs) {
     long nb = c->nb;
 #ifdef VBI_ZMM
-    /* 24 elements of rhs held in registers over all the rows (loaded and stored once, not once per 4 rows) */
-    for (long n0 = 0; n0 < nb; n0 += 24) {
-        __mmask8 m[3];
-        __m512d x[3];
-        for (int q = 0; q < 3; q++) {
-            long left = nb - n0 - 8 * q;
-            m[q] = left >= 8 ? 0xff : left > 0 ? tail_mask(left) : 0;
-            x[q] = _mm512_maskz_loadu_pd(m[q], rhs + n0 + 8 * q);
-        }
-        for (long r = 0; r < nrun; r++) {
-            long a = run[2 * r], end = run[2 * r + 1];
-            for (; a + 4 <= end; a += 4) {
-                const double *p0 = c->phi + a * nb + n0, *p1 = p0 + nb, *p2 = p1 + nb, *p3 = p2 + nb;
-                __m512d s0 = _mm512_set1_pd(v[a]), s1 = _mm512_set1_pd(v[a + 1]);
-                __m512d s2 = _mm512_set1_pd(v[a + 2]), s3 = _mm512_set1_pd(v[a + 3]);
-                for (int q = 0; q < 3; q++) {
-                    __m512d l = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p1 + 8 * q), s1,
-                                                _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p0 + 8 * q), s0));
-                    __m512d h = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p3 + 8 * q), s3,
-                                                _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p2 + 8 * q), s2));
-                    x[q] = _mm512_add_pd(x[q], _mm512_add_pd(l, h));
+    /* 24 elements of rhs held in registers over all the component's rows (loaded and stored once, not once per 4 rows) */
+    for (int comp = 0; comp < 3; comp++)
+        for (long n0 = mr->lo[comp], hi = mr->hi[comp]; n0 < hi; n0 += 24) {
+            __mmask8 m[3];
+            __m512d x[3];
+            for (int q = 0; q < 3; q++) {
+                long left = hi - n0 - 8 * q;
+                m[q] = left >= 8 ? 0xff : left > 0 ? tail_mask(left) : 0;
+                x[q] = _mm512_maskz_loadu_pd(m[q], rhs + n0 + 8 * q);
+            }
+            for (long r = 0; r < nrun; r++) {
+                long a = run[2 * r] + comp, end = run[2 * r + 1];
+                for (; a + 9 < end; a += 12) {
+                    const double *p0 = c->phi + a * nb + n0, *p1 = p0 + 3 * nb, *p2 = p1 + 3 * nb, *p3 = p2 + 3 * nb;
+                    __m512d s0 = _mm512_set1_pd(v[a]), s1 = _mm512_set1_pd(v[a + 3]);
+                    __m512d s2 = _mm512_set1_pd(v[a + 6]), s3 = _mm512_set1_pd(v[a + 9]);
+                    for (int q = 0; q < 3; q++) {
+                        __m512d l = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p1 + 8 * q), s1,
+                                                    _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p0 + 8 * q), s0));
+                        __m512d h = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p3 + 8 * q), s3,
+                                                    _mm512_mul_pd(_mm512_maskz_loadu_pd(m[q], p2 + 8 * q), s2));
+                        x[q] = _mm512_add_pd(x[q], _mm512_add_pd(l, h));
+                    }
+                }
+                for (; a < end; a += 3) {
+                    const double *p = c->phi + a * nb + n0;
+                    __m512d sa = _mm512_set1_pd(v[a]);
+                    for (int q = 0; q < 3; q++) x[q] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p + 8 * q), sa, x[q]);
                 }
             }
-            for (; a < end; a++) {
-                const double *p = c->phi + a * nb + n0;
-                __m512d sa = _mm512_set1_pd(v[a]);
-                for (int q = 0; q < 3; q++) x[q] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m[q], p + 8 * q), sa, x[q]);
-            }
+            for (int q = 0; q < 3; q++) _mm512_mask_storeu_pd(rhs + n0 + 8 * q, m[q], x[q]);
         }
-        for (int q = 0; q < 3; q++) _mm512_mask_storeu_pd(rhs + n0 + 8 * q, m[q], x[q]);
-    }
     return;
 #endif
-    for (long m = 0; m < nrun; m++) {
-        long a = run[2 * m], end = run[2 * m + 1];
-        for (; a + 4 <= end; a += 4) {
-            const double *p0 = c->phi + a * nb, *p1 = p0 + nb, *p2 = p1 + nb, *p3 = p2 + nb;
-            double s0 = v[a], s1 = v[a + 1], s2 = v[a + 2], s3 = v[a + 3];
-            _Pragma("omp simd")
-            for (long n = 0; n < nb; n++) rhs[n] += (p0[n] * s0 + p1[n] * s1) + (p2[n] * s2 + p3[n] * s3);
-        }
-        for (; a < end; a++) {
-            const double *p = c->phi + a * nb; double s = v[a];
-            _Pragma("omp simd")
-            for (long n = 0; n < nb; n++) rhs[n] += p[n] * s;
+    for (int comp = 0; comp < 3; comp++) {
+        long lo = mr->lo[comp], hi = mr->hi[comp];
+        for (long m = 0; m < nrun; m++) {
+            long a = run[2 * m] + comp, end = run[2 * m + 1];
+            for (; a + 9 < end; a += 12) {
+                const double *p0 = c->phi + a * nb, *p1 = p0 + 3 * nb, *p2 = p1 + 3 * nb, *p3 = p2 + 3 * nb;
+                double s0 = v[a], s1 = v[a + 3], s2 = v[a + 6], s3 = v[a + 9];
+                _Pragma("omp simd")
+                for (long n = lo; n < hi; n++) rhs[n] += (p0[n] * s0 + p1[n] * s1) + (p2[n] * s2 + p3[n] * s3);
+            }
+            for (; a < end; a += 3) {
+                const double *p = c->phi + a * nb; double s = v[a];
+                _Pragma("omp simd")
+                for (long n = lo; n < hi; n++) rhs[n] += p[n] * s;
+            }
         }
     }
 }
@@ -992,18 +1034,16 @@ static long car_runs_end(const vbi_ctx *c, const long *run, long nrun, long m0) 
 
 /* u = Φ q, then res = Φᵀ (r − D u), car by car: the second product reads the car's rows of Φ
  * while the first has left them in L1 (one sweep of Φ through the caches instead of two) */
-static void times_then_residual(vbi_ctx *c, const long *run, long nrun, const double *q, double *res) {
+static void times_then_residual(vbi_ctx *c, const mode_runs *mr, const long *run, long nrun, const double *q,
+                                double *res) {
     long nb = c->nb, ni = c->ni;
     memset(c->u, 0, sizeof(double) * c->nc * ni);
     for (long n = 0; n < nb; n++) res[n] = 0.0;
     for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
         m1 = car_runs_end(c, run, nrun, m0);
-        for (long m = m0; m < m1; m++) {
-            long a0 = run[2 * m];
-            dots(q, nb, 1, c->phi + a0 * nb, nb, run[2 * m + 1] - a0, nb, c->u + a0, 0, 1, 0);
-        }
+        for (long m = m0; m < m1; m++) phi_rows_times(c, mr, run[2 * m], run[2 * m + 1], q);
         interface_residual(c, run[2 * m0] / ni, run, m0, m1);
-        phi_t(c, run + 2 * m0, m1 - m0, c->tmp, res);
+        phi_t(c, mr, run + 2 * m0, m1 - m0, c->tmp, res);
     }
 }
 
@@ -1017,13 +1057,13 @@ static void refine_apply(vbi_ctx *c, double *res) {
 
 /* One refinement against the current S (needs u = Φ q_b):
  * q_b += S0⁻¹ (h_b − Λ q_b + Φᵀ (r − D u)) */
-static void refine(vbi_ctx *c, const long *run, long nrun) {
+static void refine(vbi_ctx *c, const mode_runs *mr, const long *run, long nrun) {
     for (long m0 = 0, m1; m0 < nrun; m0 = m1) {
         m1 = car_runs_end(c, run, nrun, m0);
         interface_residual(c, run[2 * m0] / c->ni, run, m0, m1);
     }
     for (long n = 0; n < c->nb; n++) c->rhs[n] = 0.0;
-    phi_t(c, run, nrun, c->tmp, c->rhs);
+    phi_t(c, mr, run, nrun, c->tmp, c->rhs);
     refine_apply(c, c->rhs);
 }
 
@@ -1043,6 +1083,7 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     long nwheel = nc * c->nw;
     long run[2 * nwheel + 2];
     long nrun = bridge_runs(c, run);
+    mode_runs mr = runs_of(c);
     /* phi_state: Φ [q v a], from the kinematics */
     /* per-car input vector */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
@@ -1059,12 +1100,12 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     car_matvec(c, c->w, c->out);
     for (long car = 0; car < nc; car++) memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
     memcpy(c->rhs, c->hb, sizeof(double) * nb);
-    phi_t(c, run, nrun, c->r, c->rhs);
+    phi_t(c, &mr, run, nrun, c->r, c->rhs);
     inv_apply(c->s_inv, nb, c->rhs, c->qb);
-    times_then_residual(c, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
+    times_then_residual(c, &mr, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
     refine_apply(c, c->rhs); /* S⁻¹ may be a few steps old */
     double *qf = c->qnew;
-    recover(c, run, nrun, c->qb, qf);
+    recover(c, &mr, run, nrun, c->qb, qf);
     /* one nonlinear iteration */
     if (has_contact) {
         int bad = contact(c, qf, a0, speed, speed_ref, 1, speed_floor);
@@ -1085,8 +1126,8 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
             memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
         }
     }
-    refine(c, run, nrun);
-    recover(c, run, nrun, c->qb, qf);
+    refine(c, &mr, run, nrun);
+    recover(c, &mr, run, nrun, c->qb, qf);
     /* divergence: the largest |q_f| (any NaN counts as diverged) and a finite bridge */
     double big = 0.0, sumb = 0.0; int nan = 0;
     for (long j = 0; j < nvf; j++) { double v = fabs(qf[j]); nan |= v != v; big = v > big ? v : big; }
@@ -2001,15 +2042,21 @@ static int batch_track_state(vbi_ctx **cs, const long *live, long L, double posi
     return 1;
 }
 
-/* The mode shapes at the new position (shared) */
+/* The mode shapes at the new position (shared): each component's run of modes (runs_of; the rest of a row stays
+ * zero, as in the table) */
 static void mode_shapes(vbi_ctx *c, double position, double speed) {
     long nrows = c->nc * c->nw, nb = c->nb;
+    mode_runs mr = runs_of(c);
     for (long k = 0; k < nrows; k++) {
         double x = position + c->offsets[k];
         double tk = x * c->mode_scale + c->mode_offset;
         long on = tk > 0.0 && tk < (double)(c->mode_n + 1);
         c->on_bridge[k] = on;
-        if (on) gather_rows(c->mode_base, 3 * nb, tk, c->phi + k * 3 * nb);
+        if (on)
+            for (int comp = 0; comp < 3; comp++) {
+                long o = comp * nb + mr.lo[comp];
+                gather_run(c->mode_base + o, 3 * nb, mr.hi[comp] - mr.lo[comp], tk, c->phi + k * 3 * nb + o);
+            }
         else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
         prefetch_mode_rows(c, x, speed, tk);
     }
@@ -2230,6 +2277,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     /* convective terms: Φ', Φ'' at each interface row interpolated once (A1, A2: (c i, N)), then
      * (Φ' q, Φ' v) and Φ'' q of every sample as two products over the on-bridge rows */
     double *A1 = bw->A6, *A2 = bw->A6 + nrow * nb, *C1 = bw->C6, *C2 = bw->C6 + nrow * 2 * P;
+    mode_runs mr = runs_of(c0);
     for (long k = 0; k < nc * nw; k++) {
         if (!c0->on_bridge[k]) continue;
         double x = position + c0->offsets[k];
@@ -2241,12 +2289,14 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
         const double *b1 = c0->mode_d1_base + i * 3 * nb, *e1 = b1 + 3 * nb;
         const double *b2 = c0->mode_d2_base + i * 3 * nb, *e2 = b2 + 3 * nb;
         double *a1 = A1 + k * 3 * nb, *a2 = A2 + k * 3 * nb;
-        /* whole rows even where the products read only each component's modes (structured): the pass is bound
-         * by moving the table rows, which it reads all of either way (interpolating only those entries: 1.00x) */
-        for (long n = 0; n < 3 * nb; n++) {
-            a1[n] = b1[n] + f * (e1[n] - b1[n]);
-            a2[n] = b2[n] + f * (e2[n] - b2[n]);
-        }
+        /* each component's run of modes (runs_of), all the products read: the pass is bound by moving the
+         * table rows, and the runs skip whole lines of them (interpolating only the modes each component
+         * meets, scattered, saved nothing) */
+        for (int comp = 0; comp < 3; comp++)
+            for (long n = comp * nb + mr.lo[comp], end = comp * nb + mr.hi[comp]; n < end; n++) {
+                a1[n] = b1[n] + f * (e1[n] - b1[n]);
+                a2[n] = b2[n] + f * (e2[n] - b2[n]);
+            }
         memset(C1 + k * 3 * 2 * P, 0, sizeof(double) * 3 * 2 * P);
         memset(C2 + k * 3 * P, 0, sizeof(double) * 3 * P);
     }
