@@ -66,13 +66,12 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     if hit is not None and hit[0] is bridge:
         return hit[1]
     modes = mode_line(bridge, lateral_lever_m=lateral_lever_m)
+    # the slopes of a column that is zero are zero: the shapes' support is the tables'
+    order = mode_order(mode_support(modes))
+    if np.any(order != np.arange(order.size)):
+        modes = _reordered(modes, order)  # before the slopes, so that one set of tables is made (a long deck's are MB)
     tables = (modes, *mode_slopes(modes))
     support = mode_support(*tables)
-    order = mode_order(support)
-    if np.any(order != np.arange(order.size)):
-        modes = _reordered(modes, order)
-        tables = (modes, *mode_slopes(modes))  # np.gradient column by column: the same columns, reordered
-        support = support[order]
     for a in (support, order):
         a.setflags(write=False)
     tables = (*tables, support, order)
