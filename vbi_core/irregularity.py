@@ -397,8 +397,8 @@ class TrackIrregularity:
     _inv_dx: float = field(init=False, repr=False)
     _u_last: float = field(init=False, repr=False)
     _zero_col: int = field(init=False, repr=False)
-    _vals_t: np.ndarray = field(init=False, repr=False)
-    _dels_t: np.ndarray = field(init=False, repr=False)
+    _vals_t: np.ndarray | None = field(init=False, repr=False)
+    _dels_t: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if np.ndim(self.x_m) != 1:
@@ -427,14 +427,6 @@ class TrackIrregularity:
             raise IrregularityError("TrackIrregularity: table contains NaN or inf")
         x.setflags(write=False)
         table.setflags(write=False)
-        # Padded, transposed tables for ``at``: column 0 and column n+1 are zero
-        # (perfect track), column j+1 holds node j (value) and node j+1 minus node j
-        # (delta, zero for the last node).  ``take(..., mode="clip")`` sends every
-        # index below 0 or above n+1 to a zero column.
-        vals_t = np.zeros((9, n + 2))
-        vals_t[:, 1 : n + 1] = table.T
-        dels_t = np.zeros((9, n + 2))
-        dels_t[:, 1:n] = (table[1:] - table[:-1]).T
         set_ = object.__setattr__
         set_(self, "x_m", x)
         set_(self, "table", table)
@@ -444,8 +436,24 @@ class TrackIrregularity:
         # the last node is at u = n; allow for round-off in (x - x0)/dx there
         set_(self, "_u_last", float(n) + 1e-9)
         set_(self, "_zero_col", n + 1)
-        set_(self, "_vals_t", vals_t)
-        set_(self, "_dels_t", dels_t)
+        # the tables of ``at``, made on its first call: the compiled step reads the irregularity from its own
+        # table (vbi_core.system.track_line), so a campaign's samples never call it
+        set_(self, "_vals_t", None)
+        set_(self, "_dels_t", None)
+
+    def _at_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Padded, transposed tables for ``at``: column 0 and column n+1 are zero (perfect track), column j+1
+        holds node j (value) and node j+1 minus node j (delta, zero for the last node).  ``take(...,
+        mode="clip")`` sends every index below 0 or above n+1 to a zero column."""
+        if self._vals_t is None:
+            table, n = self.table, self.table.shape[0]
+            vals_t = np.zeros((9, n + 2))
+            vals_t[:, 1 : n + 1] = table.T
+            dels_t = np.zeros((9, n + 2))
+            dels_t[:, 1:n] = (table[1:] - table[:-1]).T
+            object.__setattr__(self, "_dels_t", dels_t)
+            object.__setattr__(self, "_vals_t", vals_t)  # last: a thread that sees it sees both
+        return self._vals_t, self._dels_t
 
     @property
     def n_x(self) -> int:
@@ -469,9 +477,10 @@ class TrackIrregularity:
         i = u.astype(np.intp)  # floor for u >= 0; u < 1 ends on the zero column 0
         u -= i  # fraction within the interval
         i[beyond] = self._zero_col
-        out = self._dels_t.take(i, axis=1, mode="clip")
+        vals_t, dels_t = self._at_tables()
+        out = dels_t.take(i, axis=1, mode="clip")
         out *= u
-        out += self._vals_t.take(i, axis=1, mode="clip")
+        out += vals_t.take(i, axis=1, mode="clip")
         return out.T
 
     @classmethod
@@ -641,11 +650,14 @@ def sample_irregularity(
             table[:, 6 + ci] = sums[:, 3 * j + 2]
 
     if taper > 0.0:
-        w, dw, d2w = _quintic_ramp((x - x0) / taper, taper)
-        r, r1, r2 = table[:, 0:3].copy(), table[:, 3:6].copy(), table[:, 6:9].copy()
-        table[:, 0:3] = w[:, None] * r
-        table[:, 3:6] = dw[:, None] * r + w[:, None] * r1
-        table[:, 6:9] = d2w[:, None] * r + 2.0 * dw[:, None] * r1 + w[:, None] * r2
+        # past the ramp w = 1, w' = w'' = 0 exactly, which leave the rows as they are: only the ramp's are formed
+        ramp = int(np.searchsorted((x - x0) / taper, 1.0, side="left"))
+        w, dw, d2w = _quintic_ramp((x[:ramp] - x0) / taper, taper)
+        head = table[:ramp]
+        r, r1, r2 = head[:, 0:3].copy(), head[:, 3:6].copy(), head[:, 6:9].copy()
+        head[:, 0:3] = w[:, None] * r
+        head[:, 3:6] = dw[:, None] * r + w[:, None] * r1
+        head[:, 6:9] = d2w[:, None] * r + 2.0 * dw[:, None] * r1 + w[:, None] * r2
 
     comp_txt = ", ".join(COMPONENTS[i] for i in comp_idx) or "none"
     source = (
@@ -697,15 +709,16 @@ def _spectral_sums(
     length = sfft.next_fast_len(n_freq + m_c - 1)
     pre, lag_hat, post = _chirps(n_freq, m_c, length, float(theta), float(omega[0] * dx))
     out = np.empty((n_x, ncol))
+    coefs_t = np.ascontiguousarray(coefs.T)  # a column's transforms along contiguous memory: 0.68x the time, the same numbers
     for c0 in range(0, n_x, m_c):
         mc = min(m_c, n_x - c0)
         s_c = x0 + dx * c0
-        b = coefs * (np.exp(1j * omega * s_c) * pre)[:, None]  # (N, ncol)
-        u_hat = sfft.fft(b, n=length, axis=0)
-        u_hat *= lag_hat[:, None]
-        conv = sfft.ifft(u_hat, axis=0)[:mc]
-        conv *= post[:mc, None]
-        out[c0 : c0 + mc] = conv.real
+        b = coefs_t * (np.exp(1j * omega * s_c) * pre)[None]  # (ncol, N)
+        u_hat = sfft.fft(b, n=length, axis=-1)
+        u_hat *= lag_hat[None]
+        conv = sfft.ifft(u_hat, axis=-1)[:, :mc]
+        conv *= post[None, :mc]
+        out[c0 : c0 + mc] = conv.real.T
     return out
 
 

@@ -86,7 +86,15 @@ def test_taper_starts_on_perfect_track():
     assert np.all(np.abs(row0) < 1e-15)  # value, slope and curvature are zero at x_start
     assert np.abs(plain.table[0, :3]).max() > 1e-5  # ... although the untapered sample is not
     after = tapered.x_m >= x0 + taper
-    np.testing.assert_allclose(tapered.table[after], plain.table[after], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(tapered.table[after], plain.table[after])  # past the ramp: the rows themselves
+    # every row against the ramp's product rule on the untapered sample (the ramp is formed over its rows only)
+    xi = np.clip((tapered.x_m - x0) / taper, 0.0, 1.0)[:, None]
+    w = xi**3 * (10.0 - 15.0 * xi + 6.0 * xi**2)
+    dw = 30.0 * xi**2 * (1.0 - xi) ** 2 / taper
+    d2w = 60.0 * xi * (1.0 - xi) * (1.0 - 2.0 * xi) / taper**2
+    r, r1, r2 = plain.table[:, 0:3], plain.table[:, 3:6], plain.table[:, 6:9]
+    expect = np.hstack([w * r, dw * r + w * r1, d2w * r + 2.0 * dw * r1 + w * r2])
+    np.testing.assert_allclose(tapered.table, expect, rtol=1e-12, atol=1e-15)
     # within the ramp the derivative columns are still the derivatives of the values
     ramp = slice(1, int(taper / tapered.dx_m) + 5)
     for ci in range(3):
