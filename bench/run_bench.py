@@ -189,7 +189,7 @@ def _time_loop_figures(quick: bool) -> list[dict]:
     import pre_issue
 
     cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
-    rounds = 1 if quick else 5
+    rounds = 1 if quick else 7  # pairs: a noisy minute moves one pair by up to 1.5x (the median of 7 holds)
     runs, old = [], []
     with pre_issue.OldTree() as tree:
         for _ in range(rounds):
