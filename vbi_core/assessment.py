@@ -261,7 +261,7 @@ def rfft_lines(x: np.ndarray, lines: np.ndarray) -> np.ndarray:
     pairs, alone = _pair_rows(rows)
     if pairs.size:
         k1 = int(lines[-1])
-        z = _chirp_z(rows[pairs[:, 0]] + 1j * rows[pairs[:, 1]], -k1, 2 * k1 + 1)
+        z = _chirp_z(rows[pairs[:, 0]], -k1, 2 * k1 + 1, imag=rows[pairs[:, 1]])
         plus, minus = z[:, lines + k1], np.conj(z[:, k1 - lines])
         out[pairs[:, 0]] = 0.5 * (plus + minus)
         out[pairs[:, 1]] = -0.5j * (plus - minus)
@@ -274,7 +274,7 @@ def rfft_lines(x: np.ndarray, lines: np.ndarray) -> np.ndarray:
 def _pair_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pairs (p, 2), alone): the rows two by two in the order of their peaks where a pair's peaks are within
     PAIR_SCALE_RATIO (an all-zero row pairs with none but another, so its lines stay exactly zero), the rest alone."""
-    peak = np.max(np.abs(rows), axis=1) if rows.shape[1] else np.zeros(rows.shape[0])
+    peak = np.maximum(rows.max(axis=1), -rows.min(axis=1)) if rows.shape[1] else np.zeros(rows.shape[0])
     order = np.argsort(peak, kind="stable")
     pairs, alone, i = [], [], 0
     while i < order.size:
@@ -288,12 +288,21 @@ def _pair_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array(pairs, dtype=np.int64).reshape(-1, 2), np.array(alone, dtype=np.int64)
 
 
-def _chirp_z(x: np.ndarray, k0: int, m: int) -> np.ndarray:
-    """Lines k0 .. k0 + m − 1 (k0 may be negative: the lines n + k) of the DFT of each row of x (real or complex)."""
+def _chirp_z(x: np.ndarray, k0: int, m: int, imag: np.ndarray | None = None) -> np.ndarray:
+    """Lines k0 .. k0 + m − 1 (k0 may be negative: the lines n + k) of the DFT of each row of x (real or complex;
+    ``imag``: rows of the imaginary parts, x then the real ones)."""
     n = x.shape[-1]
     fft = _fft()
     pre, kernel_hat, post = _band_chirps(n, k0, m)
-    y = fft.fft(x * pre, n=kernel_hat.size, axis=-1)
+    # the premultiplied rows straight into the zero-padded buffer the transform takes in place (fft's n= would
+    # copy them into one of its own)
+    y = np.zeros((*x.shape[:-1], kernel_hat.size), complex)
+    if imag is None:
+        np.multiply(x, pre, out=y[..., :n])
+    else:
+        y.real[..., :n], y.imag[..., :n] = x, imag
+        y[..., :n] *= pre
+    y = fft.fft(y, axis=-1, overwrite_x=True)
     y *= kernel_hat
     y = fft.ifft(y, axis=-1, overwrite_x=True)
     return y[..., n - 1:n - 1 + m] * post
