@@ -90,10 +90,6 @@ typedef struct {
     /* (N): bit k set where the mode's shapes reach interface component k (z, roll, y; vbi_core.system.mode_support);
      * a lockstep batch's products skip a component's rows for the modes without it.  NULL: every mode reaches all */
     long *mode_support;
-    /* (N, 2): per row of S⁻¹ the run [first, end) of the columns it holds nonzero, set with it by the refresh (a
-     * step's products with S⁻¹ run over it: S⁻¹ of a symmetric deck under symmetric cars is block-diagonal in
-     * the stepper's mode order).  NULL: every column */
-    long *s_inv_runs;
 } vbi_ctx;
 
 /* Copy the current step into row k of the recorder's block: the q and a rows of the state's columns
@@ -374,32 +370,9 @@ static void dots(const double *restrict A, long lda, long na, const double *rest
     }
 }
 
-/* y = X b (X: (n, n) row-major, y and b distinct), each row over its run of columns (runs: (n, 2), clamped to
- * 0..n; NULL: every column), rows of one run as one block of dot products */
-static void inv_apply(const double *restrict x, long n, const long *runs, const double *restrict b,
-                      double *restrict y) {
-    if (!runs) { dots(b, n, 1, x, n, n, n, y, 0, 1, 0); return; }
-    for (long r0 = 0, r1; r0 < n; r0 = r1) {
-        long lo = runs[2 * r0], hi = runs[2 * r0 + 1];
-        for (r1 = r0 + 1; r1 < n && runs[2 * r1] == lo && runs[2 * r1 + 1] == hi; r1++) {}
-        if (lo < 0) lo = 0;
-        if (hi > n) hi = n;
-        if (hi > lo) dots(b + lo, n, 1, x + r0 * n + lo, n, r1 - r0, hi - lo, y + r0, 0, 1, 0);
-        else for (long r = r0; r < r1; r++) y[r] = 0.0;
-    }
-}
-
-/* runs[2 n], runs[2 n + 1]: the first and one past the last column of row n of X (n × n) that is not zero (a NaN
- * counts), 0, 0 for a zero row */
-static void inverse_runs(const double *x, long n, long *runs) {
-    for (long r = 0; r < n; r++) {
-        const double *row = x + r * n;
-        long lo = 0, hi = n;
-        while (lo < n && row[lo] == 0.0) lo++;
-        while (hi > lo && row[hi - 1] == 0.0) hi--;
-        runs[2 * r] = lo < hi ? lo : 0;
-        runs[2 * r + 1] = lo < hi ? hi : 0;
-    }
+/* y = X b (X: (n, n) row-major, y and b distinct) */
+static void inv_apply(const double *restrict x, long n, const double *restrict b, double *restrict y) {
+    dots(b, n, 1, x, n, n, n, y, 0, 1, 0);
 }
 
 /* The runs of consecutive on-bridge interface rows within one car (a wheelset's three rows are on or off
@@ -781,9 +754,7 @@ long vbi_refresh(vbi_ctx *c) {
     }
 #endif
     for (long n = 0; n < nb; n++) s[n * nb + n] += c->bridge_diag[n];
-    long bad = gj_invert(s, nb, c->piv);
-    if (c->s_inv_runs) inverse_runs(s, nb, c->s_inv_runs);
-    return bad;
+    return gj_invert(s, nb, c->piv);
 }
 
 /* defined with the lockstep batch's products below */
@@ -1080,7 +1051,7 @@ static void times_then_residual(vbi_ctx *c, const mode_runs *mr, const long *run
 static void refine_apply(vbi_ctx *c, double *res) {
     long nb = c->nb;
     for (long n = 0; n < nb; n++) res[n] = res[n] + c->hb[n] - c->bridge_diag[n] * c->qb[n];
-    inv_apply(c->s_inv, nb, c->s_inv_runs, res, c->dq);
+    inv_apply(c->s_inv, nb, res, c->dq);
     for (long n = 0; n < nb; n++) c->qb[n] += c->dq[n];
 }
 
@@ -1130,7 +1101,7 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     for (long car = 0; car < nc; car++) memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
     memcpy(c->rhs, c->hb, sizeof(double) * nb);
     phi_t(c, &mr, run, nrun, c->r, c->rhs);
-    inv_apply(c->s_inv, nb, c->s_inv_runs, c->rhs, c->qb);
+    inv_apply(c->s_inv, nb, c->rhs, c->qb);
     times_then_residual(c, &mr, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
     refine_apply(c, c->rhs); /* S⁻¹ may be a few steps old */
     double *qf = c->qnew;

@@ -254,7 +254,7 @@ class _Ctx(ctypes.Structure):
         ("cp_ptr", _LP), ("cp_col", _LP), ("cp_val", _DP), ("cp_stride", ctypes.c_long),
         ("t_solve", _DP), ("t_stride", ctypes.c_long),
         ("rec_index", _LP), ("rec_n", ctypes.c_long),
-        ("mode_support", _LP), ("s_inv_runs", _LP),
+        ("mode_support", _LP),
     ]
 
 

@@ -62,7 +62,7 @@ class LockstepBatch:
         lead = first._kernel
         for st in self.steppers[1:]:
             b = st._kernel
-            for name in ("phi", "s_inv", "s_inv_runs", "piv", "on_bridge"):
+            for name in ("phi", "s_inv", "piv", "on_bridge"):
                 b._set(name, lead.keep[name])
             # one set of condensed matrices for all samples (the same train, dt and speeds make
             # the same ones), so that every sample's products read the same few kB; their car-product

@@ -96,9 +96,6 @@ FIELDS: tuple[Field, ...] = (
           "solves with it as products)"),
     Field("piv", ("n_modes",), "row pivots of the elimination that formed it (piv[k] >= k; not read by a step)",
           dtype="long"),
-    # made from s_inv wherever it is formed or restored (inverse_runs), so not saved with it
-    Field("s_inv_runs", ("n_modes", 2), "per row of S⁻¹ the run [first, end) of the columns it holds nonzero "
-          "(the kernel's products with S⁻¹ run over it)", dtype="long", evolves=False),
     Field("w", ("n_cars", "n_in"), "per-car input vector of the condensed step (scratch)", evolves=False),
     Field("peaks", ("n_peaks",), "full-rate extremes of the summary's responses since the run began, packed as "
           "PEAKS (the kernel's time loop keeps them)"),

@@ -120,17 +120,6 @@ def _shared_condensed(st: "Stepper", dt_s: float, speed_ref_m_s: float) -> Conde
     return sys_
 
 
-def inverse_runs(s_inv: np.ndarray) -> np.ndarray:
-    """(N, 2) per row of S⁻¹ the first and one past the last column that is not zero (a NaN counts; 0, 0 for a
-    zero row): the runs the kernel's products with S⁻¹ take (step_state's s_inv_runs; its inverse_runs)."""
-    nonzero = s_inv != 0.0
-    any_ = nonzero.any(axis=1)
-    n = s_inv.shape[1]
-    lo = np.where(any_, np.argmax(nonzero, axis=1), 0)
-    hi = np.where(any_, n - np.argmax(nonzero[:, ::-1], axis=1), 0)
-    return np.stack([lo, hi], axis=1)
-
-
 __all__ = ["Stepper", "Sample"]
 
 
@@ -605,7 +594,6 @@ class Stepper:
             raise SimulationError(f"singular bridge system at t = {self.time_s:.4f} s")
         self.buffers.s_inv[...] = s_inv
         self.buffers.piv[...] = piv
-        self.buffers.s_inv_runs[...] = inverse_runs(s_inv)
         self.s_inv_valid = True
         self.since_refresh = 0
 
@@ -668,7 +656,6 @@ class Stepper:
         for k in SCALARS:
             setattr(self, k, state[k])
         self.buffers.set(state["buffers"])
-        self.buffers.s_inv_runs[...] = inverse_runs(self.buffers.s_inv)  # S⁻¹'s, as its refresh made them
         self._cur = state["system"]
         if state["irregularity"] is not None:
             self.irregularity = copy.deepcopy(state["irregularity"])

@@ -96,31 +96,3 @@ def test_the_recorder_and_the_binding_read_no_private_stepper_attributes():
     for module in ("record.py", "ckernel.py"):
         text = (KERNEL_C.parent / module).read_text()
         assert not re.findall(r"\b(?:st|stepper|self\.st)\._[a-z]", text), module
-
-
-def test_the_runs_of_s_inv_are_its_nonzero_columns_after_a_refresh_and_a_restore():
-    # the kernel's products with S⁻¹ run over each row's columns from its first to its last nonzero
-    # (s_inv_runs): on the simple spans under the symmetric cars S⁻¹ does not couple the vertical modes with
-    # the others, so the rows' runs are shorter than the modes; before the train reaches the bridge S = Λ, and
-    # each row's run is its diagonal. A restored state's S⁻¹ gets its own runs again (they are not saved).
-    from vbi_core.stepper import inverse_runs
-
-    sc = load_scenario("train-simple-span").with_overrides(duration_s=3.0)
-    st = prepare(sc).stepper
-    n = st.dims.n_modes
-    dt, v = sc.dt_s, sc.speed_m_s
-    for _ in range(2):
-        st.step(dt, v)
-    assert st.s_inv_valid
-    ahead = st.get_state()
-    np.testing.assert_array_equal(st.buffers.s_inv_runs, np.c_[np.arange(n), np.arange(1, n + 1)])  # S = Λ
-    for _ in range(int(1.5 / dt)):  # the train well onto the 2 × 30 m spans
-        st.step(dt, v)
-    runs, s_inv = st.buffers.s_inv_runs, st.buffers.s_inv
-    np.testing.assert_array_equal(runs, inverse_runs(s_inv))
-    assert (runs[:, 1] - runs[:, 0] < n).all() and (runs[:, 1] - runs[:, 0] > 1).any()
-    cols = np.arange(n)
-    outside = (cols[None] < runs[:, :1]) | (cols[None] >= runs[:, 1:])
-    assert not s_inv[outside].any() and s_inv[~outside].any()
-    st.set_state(ahead)
-    np.testing.assert_array_equal(st.buffers.s_inv_runs, np.c_[np.arange(n), np.arange(1, n + 1)])
