@@ -152,23 +152,18 @@ static inline __m512d dot8(const double *restrict a, const double *b0, const dou
 }
 #endif
 
-/* Linear interpolation between rows i and i + 1 of a table at fractional index t,
- * 0 ≤ t < n + 1 (the caller has checked: both rows exist); the forward difference is
- * formed here as numpy forms the tables' stored ones (UniformTable.diff), so the same numbers. */
-static void gather_rows(const double *base, long ncol, double t, double *dst) {
-    long i = (long)t;
-    double f = t - (double)i;
-    const double *b = base + i * ncol, *e = b + ncol;
-    for (long j = 0; j < ncol; j++) dst[j] = (e[j] - b[j]) * f + b[j];
-}
-
-/* gather_rows of the n columns from base's first of rows `stride` long */
+/* Linear interpolation between rows i and i + 1 (rows `stride` long) of a table at fractional index t,
+ * 0 ≤ t < n + 1 (the caller has checked: both rows exist), of their first n columns from base; the forward
+ * difference is formed here as numpy forms the tables' stored ones (UniformTable.diff), so the same numbers. */
 static void gather_run(const double *base, long stride, long n, double t, double *dst) {
     long i = (long)t;
     double f = t - (double)i;
     const double *b = base + i * stride, *e = b + stride;
     for (long j = 0; j < n; j++) dst[j] = (e[j] - b[j]) * f + b[j];
 }
+
+/* gather_run of whole rows */
+static void gather_rows(const double *base, long ncol, double t, double *dst) { gather_run(base, ncol, ncol, t, dst); }
 
 /* columns k and k + 1 of a row updated by pivot rows k, k + 1 with multipliers f0, f1: they restart from
  * zero at their own pivot (the identity's columns).  Set after the row's pass, as a scalar store just before
@@ -617,9 +612,9 @@ static void phi_state_rows(const vbi_ctx *c, const mode_runs *mr, const double *
 /* Kinematics at the new position: mode shapes (unless gather_modes is 0: a lockstep
  * batch shares them, and on_bridge, with its first sample), the bridge interface state Φ [q v a] of the
  * last step (phi_state, for vbi_solve) and (unless external) the track state. */
-static void kinematics(vbi_ctx *c, double position, double speed, double accel, int external_track, int gather_modes) {
+static void kinematics(vbi_ctx *c, const mode_runs *mr, double position, double speed, double accel,
+                       int external_track, int gather_modes) {
     long nrows = c->nc * c->nw, nb = c->nb;
-    mode_runs mr = runs_of(c);
     /* the on-bridge wheelsets and their table indices, for the passes that take two at a time */
     long on_k[nrows + 1]; double on_t[nrows + 1]; long non = 0;
     for (long k = 0; k < nrows; k++) {
@@ -634,7 +629,7 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
             prefetch_mode_rows(c, x, speed, tk);
         }
         if (!on) for (long j = 0; j < 9; j++) c->phi_state[k * 9 + j] = 0.0;
-        else if (!gather_modes) phi_state_rows(c, &mr, c->phi + k * 3 * nb, c->phi_state + k * 9);
+        else if (!gather_modes) phi_state_rows(c, mr, c->phi + k * 3 * nb, c->phi_state + k * 9);
         if (!external_track) {
             track_at(c, k, x, speed, accel);
             prefetch_track_row(c, x, speed);
@@ -649,14 +644,15 @@ static void kinematics(vbi_ctx *c, double position, double speed, double accel, 
         long ka = on_k[m], kb = m + 1 < non ? on_k[m + 1] : -1;
         double ta = on_t[m], tb = kb >= 0 ? on_t[m + 1] : ta;
         if (gather_modes)
-            gather_state2(c, &mr, ta, tb, c->phi + ka * 3 * nb, kb >= 0 ? c->phi + kb * 3 * nb : scratch,
+            gather_state2(c, mr, ta, tb, c->phi + ka * 3 * nb, kb >= 0 ? c->phi + kb * 3 * nb : scratch,
                           c->phi_state + ka * 9, kb >= 0 ? c->phi_state + kb * 9 : scratch + 3 * nb);
-        convective2(c, &mr, ta, tb, speed, accel, c->track + ka * 9, kb >= 0 ? c->track + kb * 9 : NULL);
+        convective2(c, mr, ta, tb, speed, accel, c->track + ka * 9, kb >= 0 ? c->track + kb * 9 : NULL);
     }
 }
 
 void vbi_kinematics(vbi_ctx *c, double position, double speed, double accel, int external_track) {
-    kinematics(c, position, speed, accel, external_track, 1);
+    mode_runs mr = runs_of(c);
+    kinematics(c, &mr, position, speed, accel, external_track, 1);
 }
 
 /* a·b + c, fused where the target has a fast fma (C99's FP_FAST_FMA: the x86-64-v3 and v4 builds), else as
@@ -1073,8 +1069,8 @@ static void refine(vbi_ctx *c, const mode_runs *mr, const long *run, long nrun) 
  * The step's Newmark constants come with the condensed matrices (nm_update, nm_gain);
  * divergence_limit and speed_floor are vbi_core.constants' DIVERGENCE_LIMIT and
  * CREEP_SPEED_FLOOR_M_S. */
-static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contact, double divergence_limit,
-                      double speed_floor, double *dst) {
+static int solve_into(vbi_ctx *c, const mode_runs *mr, double speed, double speed_ref, int has_contact,
+                      double divergence_limit, double speed_floor, double *dst) {
     long nc = c->nc, nf = c->nf, ni = c->ni, nb = c->nb, nin = c->nin, rows = nf + ni;
     long nvf = nc * nf, ntot = nvf + nb;
     double a0 = c->nm_gain[1]; /* v_{n+1} = a0 (q_{n+1} - q_n) - v_n */
@@ -1083,7 +1079,6 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     long nwheel = nc * c->nw;
     long run[2 * nwheel + 2];
     long nrun = bridge_runs(c, run);
-    mode_runs mr = runs_of(c);
     /* phi_state: Φ [q v a], from the kinematics */
     /* per-car input vector */
     long col_phi = 3 * nf, col_track = col_phi + 3 * ni, col_z = col_track + 3 * ni;
@@ -1100,12 +1095,12 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
     car_matvec(c, c->w, c->out);
     for (long car = 0; car < nc; car++) memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
     memcpy(c->rhs, c->hb, sizeof(double) * nb);
-    phi_t(c, &mr, run, nrun, c->r, c->rhs);
+    phi_t(c, mr, run, nrun, c->r, c->rhs);
     inv_apply(c->s_inv, nb, c->rhs, c->qb);
-    times_then_residual(c, &mr, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
+    times_then_residual(c, mr, run, nrun, c->qb, c->rhs); /* u = Φ q_b and the refinement's residual */
     refine_apply(c, c->rhs); /* S⁻¹ may be a few steps old */
     double *qf = c->qnew;
-    recover(c, &mr, run, nrun, c->qb, qf);
+    recover(c, mr, run, nrun, c->qb, qf);
     /* one nonlinear iteration */
     if (has_contact) {
         int bad = contact(c, qf, a0, speed, speed_ref, 1, speed_floor);
@@ -1126,8 +1121,8 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
             memcpy(c->r + car * ni, c->out + car * rows + nf, sizeof(double) * ni);
         }
     }
-    refine(c, &mr, run, nrun);
-    recover(c, &mr, run, nrun, c->qb, qf);
+    refine(c, mr, run, nrun);
+    recover(c, mr, run, nrun, c->qb, qf);
     /* divergence: the largest |q_f| (any NaN counts as diverged) and a finite bridge */
     double big = 0.0, sumb = 0.0; int nan = 0;
     for (long j = 0; j < nvf; j++) { double v = fabs(qf[j]); nan |= v != v; big = v > big ? v : big; }
@@ -1156,18 +1151,26 @@ static int solve_into(vbi_ctx *c, double speed, double speed_ref, int has_contac
 
 int vbi_solve(vbi_ctx *c, double speed, double speed_ref, int has_contact, double divergence_limit,
               double speed_floor) {
-    return solve_into(c, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state_new);
+    mode_runs mr = runs_of(c);
+    return solve_into(c, &mr, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state_new);
 }
 
 /* A whole step in one call: kinematics, the refresh of S when asked, both solves,
  * and the new state copied into place.  Returns 0, 1 (diverged), 2 (singular S),
  * 3 (flange climb past the table). */
-int vbi_step(vbi_ctx *c, double position, double speed, double accel, int external_track, int refresh,
-             double speed_ref, int has_contact, double divergence_limit, double speed_floor) {
-    vbi_kinematics(c, position, speed, accel, external_track);
+static int step_with(vbi_ctx *c, const mode_runs *mr, double position, double speed, double accel, int external_track,
+                     int refresh, double speed_ref, int has_contact, double divergence_limit, double speed_floor) {
+    kinematics(c, mr, position, speed, accel, external_track, 1);
     if (refresh && vbi_refresh(c) != 0) return 2;
     /* the new state straight into place: a failed step returns before the update, leaving the state as it was */
-    return solve_into(c, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
+    return solve_into(c, mr, speed, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
+}
+
+int vbi_step(vbi_ctx *c, double position, double speed, double accel, int external_track, int refresh,
+             double speed_ref, int has_contact, double divergence_limit, double speed_floor) {
+    mode_runs mr = runs_of(c);
+    return step_with(c, &mr, position, speed, accel, external_track, refresh, speed_ref, has_contact, divergence_limit,
+                     speed_floor);
 }
 
 /* sin and cos of x in one branch-free pass that `omp simd` vectorises (a libm call does not): x reduced by
@@ -1441,14 +1444,15 @@ int vbi_advance(vbi_ctx *c, long n, double dt, const double *speeds, const doubl
     long since = (long)scal[3]; int s_inv_valid = scal[4] != 0.0;
     long row = row0, k = 0;
     int code = 0;
+    const mode_runs mr = runs_of(c); /* once a call: the modes' support does not change */
     for (; k < n; k++) {
         double v = speeds[k];
         double accel = (v - speed) / dt;
         double pos = position + 0.5 * dt * (speed + v);
         if (ext_track) memcpy(c->track, ext_track + k * nrow * 3, sizeof(double) * nrow * 3);
         int refresh = !s_inv_valid || since >= refresh_steps;
-        code = vbi_step(c, pos, v, accel, ext_track != 0, refresh, speed_ref, has_contact, divergence_limit,
-                        speed_floor);
+        code = step_with(c, &mr, pos, v, accel, ext_track != 0, refresh, speed_ref, has_contact, divergence_limit,
+                         speed_floor);
         if (refresh) { s_inv_valid = code != 2; since = 0; }
         since += 1;
         if (code) break;
@@ -1475,6 +1479,8 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
                        double speed_ref, int has_contact, double divergence_limit, double speed_floor, long every,
                        long phase, long row0, long row_cap, double *scal, long *counts, long *codes) {
     vbi_ctx *c0 = cs[0];
+    mode_runs runs[ns]; /* once a call: the modes' support does not change */
+    for (long s = 0; s < ns; s++) runs[s] = runs_of(cs[s]);
     double time = scal[0], position = scal[1], speed = scal[2];
     long since = (long)scal[3]; int s_inv_valid = scal[4] != 0.0;
     long row = row0, k = 0, failed = 0;
@@ -1486,7 +1492,7 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
         for (long s = 0; s < ns; s++) {
             vbi_ctx *c = cs[s];
             if (s > 0 && codes[s]) continue;
-            kinematics(c, pos, v, accel, 0, s == 0);
+            kinematics(c, runs + s, pos, v, accel, 0, s == 0);
         }
         if (refresh) {
             s_inv_valid = vbi_refresh(c0) == 0;
@@ -1501,7 +1507,7 @@ static long advance_batch_each(vbi_ctx **cs, long ns, long n, double dt, const d
         for (long s = 0; s < ns; s++) {
             vbi_ctx *c = cs[s];
             if (codes[s]) continue;
-            int code = solve_into(c, v, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
+            int code = solve_into(c, runs + s, v, speed_ref, has_contact, divergence_limit, speed_floor, c->state);
             if (code) { codes[s] = code; failed++; continue; }
             peaks_update(c, v, has_contact, speed_floor);
             if (capture) {
@@ -1774,6 +1780,7 @@ MM_VARIANT(mm4d, 4, 1)
 
 typedef struct {
     long P, pw;          /* padded sample count, panel width (4 or 8) */
+    mode_runs mr;        /* each interface component's run of modes (runs_of) */
     long non; long *on;  /* on-bridge interface rows */
     /* where the modes' shapes do not reach every component (the decoupled in-plane and out-of-plane modes of a
      * symmetric deck): structured, the on-bridge rows by component (onc, from onc_start[k]), the modes that reach
@@ -2044,9 +2051,8 @@ static int batch_track_state(vbi_ctx **cs, const long *live, long L, double posi
 
 /* The mode shapes at the new position (shared): each component's run of modes (runs_of; the rest of a row stays
  * zero, as in the table) */
-static void mode_shapes(vbi_ctx *c, double position, double speed) {
+static void mode_shapes(vbi_ctx *c, const mode_runs *mr, double position, double speed) {
     long nrows = c->nc * c->nw, nb = c->nb;
-    mode_runs mr = runs_of(c);
     for (long k = 0; k < nrows; k++) {
         double x = position + c->offsets[k];
         double tk = x * c->mode_scale + c->mode_offset;
@@ -2054,8 +2060,8 @@ static void mode_shapes(vbi_ctx *c, double position, double speed) {
         c->on_bridge[k] = on;
         if (on)
             for (int comp = 0; comp < 3; comp++) {
-                long o = comp * nb + mr.lo[comp];
-                gather_run(c->mode_base + o, 3 * nb, mr.hi[comp] - mr.lo[comp], tk, c->phi + k * 3 * nb + o);
+                long o = comp * nb + mr->lo[comp];
+                gather_run(c->mode_base + o, 3 * nb, mr->hi[comp] - mr->lo[comp], tk, c->phi + k * 3 * nb + o);
             }
         else memset(c->phi + k * 3 * nb, 0, sizeof(double) * 3 * nb);
         prefetch_mode_rows(c, x, speed, tk);
@@ -2277,7 +2283,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
     /* convective terms: Φ', Φ'' at each interface row interpolated once (A1, A2: (c i, N)), then
      * (Φ' q, Φ' v) and Φ'' q of every sample as two products over the on-bridge rows */
     double *A1 = bw->A6, *A2 = bw->A6 + nrow * nb, *C1 = bw->C6, *C2 = bw->C6 + nrow * 2 * P;
-    mode_runs mr = runs_of(c0);
+    const mode_runs *mr = &bw->mr;
     for (long k = 0; k < nc * nw; k++) {
         if (!c0->on_bridge[k]) continue;
         double x = position + c0->offsets[k];
@@ -2293,7 +2299,7 @@ static void batch_solve(vbi_ctx **cs, const long *live, long L, batch_work *bw, 
          * table rows, and the runs skip whole lines of them (interpolating only the modes each component
          * meets, scattered, saved nothing) */
         for (int comp = 0; comp < 3; comp++)
-            for (long n = comp * nb + mr.lo[comp], end = comp * nb + mr.hi[comp]; n < end; n++) {
+            for (long n = comp * nb + mr->lo[comp], end = comp * nb + mr->hi[comp]; n < end; n++) {
                 a1[n] = b1[n] + f * (e1[n] - b1[n]);
                 a2[n] = b2[n] + f * (e2[n] - b2[n]);
             }
@@ -2453,6 +2459,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
     long nc = c0->nc, nf = c0->nf, ni = c0->ni, nb = c0->nb, nin = c0->nin, nw = c0->nw, rows = nf + ni;
     long nrow = nc * ni, nvf = nc * nf, ntot = nvf + nb;
     batch_work bw;
+    bw.mr = runs_of(c0); /* the samples' (same_support) */
     bw.pw = ns > 4 ? 8 : 4;
     bw.ntot = ntot;
     long pmax = (ns + bw.pw - 1) / bw.pw * bw.pw;
@@ -2498,7 +2505,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
             }
             loaded = 1; stepped = 0;
         }
-        mode_shapes(c0, pos, v);
+        mode_shapes(c0, &bw.mr, pos, v);
         if (L > 0 && !batch_track_state(cs, live, L, pos, v, accel, track_lanes, ns))
             for (long j = 0; j < L; j++) track_state(cs[live[j]], pos, v, accel);
         if (refresh) {
