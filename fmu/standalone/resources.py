@@ -160,10 +160,7 @@ def model_entries(prep, variables: list[dict], *, model_identifier: str) -> dict
     e["omega"], e["zeta"] = np.asarray(br.omega_rad_s, float), np.asarray(br.damping_ratio, float)
     e["carbody_slot"] = st.carbody_slots[:, :2].astype(np.int64)
     e["ws_valid"] = lay.wheelset_valid.astype(float)
-    state0 = st.buffers.state.copy()
-    n_vf = lay.n_cars * lay.n_free
-    state0[:, n_vf:] = state0[:, n_vf:][:, st.mode_columns]
-    e["state0"] = state0
+    e["state0"] = np.hstack([st.buffers.state[:, : lay.n_cars * lay.n_free], st.bridge_state])
     valid = np.asarray(meta.wheelset_valid, bool)
     contact = valid & np.asarray(lay.lateral_contact, bool)
     dofs = valid & np.asarray(meta.car_has_dofs, bool)[:, None]
