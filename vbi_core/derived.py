@@ -15,27 +15,49 @@ from collections import OrderedDict
 
 import numpy as np
 
-__all__ = ["per_object", "per_object_for_life"]
+__all__ = ["ObjectCache", "per_object", "per_object_for_life"]
 
 #: entries kept (a few kinds for each of the bridges and trains vbi_core.scenario keeps)
 CACHE_SIZE = 32
 
-_CACHE: OrderedDict = OrderedDict()
+
+class ObjectCache:
+    """Values built once per (objects by identity, plain values), the ``kept`` most recently used: an
+    entry holds its objects, so that their ids are no other object's while it lives."""
+
+    def __init__(self, kept: int):
+        self.kept = kept
+        self._entries: OrderedDict = OrderedDict()
+
+    def get(self, objects: tuple, values: tuple, build):
+        """``build()``, or what it gave for these objects and values."""
+        key = (*map(id, objects), *values)
+        hit = self._entries.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[0], objects)):
+            self._entries.move_to_end(key)
+            return hit[1]
+        value = build()
+        self._entries[key] = (objects, value)
+        while len(self._entries) > self.kept:
+            self._entries.popitem(last=False)
+        return value
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+
+_CACHE = ObjectCache(CACHE_SIZE)
 
 
 def per_object(kind: str, obj, build):
     """``build(obj)``, once per (``kind``, object); the arrays in it read-only."""
-    key = (kind, id(obj))
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0] is obj:
-        _CACHE.move_to_end(key)
-        return hit[1]
-    value = build(obj)
-    _freeze(value)
-    _CACHE[key] = (obj, value)
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return value
+
+    def made():
+        value = build(obj)
+        _freeze(value)
+        return value
+
+    return _CACHE.get((obj,), (kind,), made)
 
 
 _FOR_LIFE: dict = {}

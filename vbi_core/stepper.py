@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import OrderedDict
 
 import numpy as np
 from scipy.linalg.lapack import dgetrf, dgetri
@@ -25,7 +24,7 @@ from . import ckernel
 from .bridge.modal import ModalBridge
 from .constants import CREEP_SPEED_FLOOR_M_S, DIVERGENCE_LIMIT, SPEED_REBUILD_TOLERANCE
 from .contract import FAST_CAPABILITIES, WheelLayout
-from .derived import per_object
+from .derived import ObjectCache, per_object
 from .errors import ScenarioError, SimulationError
 from .irregularity import StreamingIrregularity, TrackIrregularity
 from .newmark import Newmark
@@ -56,15 +55,14 @@ DEFAULT_REFRESH_STEPS = 32
 # Interface mode tables (Φ, Φ', Φ'' along the track) of recent bridges: tens of MB each
 # for a long bridge, read-only, and the same for every crossing of that bridge (the
 # crossings of a campaign, the samples of a lockstep batch), so they are made once.
-_MODE_TABLES: dict = {}
-_MODE_TABLES_KEPT = 4
+_MODE_TABLES = ObjectCache(4)
 
 
 def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
-    key = (id(bridge), float(lateral_lever_m))
-    hit = _MODE_TABLES.get(key)
-    if hit is not None and hit[0] is bridge:
-        return hit[1]
+    return _MODE_TABLES.get((bridge,), (float(lateral_lever_m),), lambda: _made_mode_tables(bridge, lateral_lever_m))
+
+
+def _made_mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     modes = mode_line(bridge, lateral_lever_m=lateral_lever_m)
     # the slopes of a column that is zero are zero: the shapes' support is the tables'
     order = mode_order(mode_support(modes))
@@ -74,11 +72,7 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     support = mode_support(*tables)
     for a in (support, order):
         a.setflags(write=False)
-    tables = (*tables, support, order)
-    if len(_MODE_TABLES) >= _MODE_TABLES_KEPT:
-        _MODE_TABLES.pop(next(iter(_MODE_TABLES)))
-    _MODE_TABLES[key] = (bridge, tables)  # the bridge itself is kept, so its id is not reused meanwhile
-    return tables
+    return (*tables, support, order)
 
 
 #: the rank of each support pattern (bits z, roll, y: vbi_core.system.mode_support) in the stepper's mode
@@ -103,21 +97,12 @@ def _reordered(table: UniformTable, order: np.ndarray) -> UniformTable:
 # Condensed systems of recent (train, bridge and its mode order, contact table, dt, speed): the samples
 # of a campaign share all of them, so each builds the same matrices (~2.6 ms on paper-2014); a stepper
 # takes the one built at exactly its inputs (the same numbers as its own) where there is one.
-_CONDENSED: OrderedDict = OrderedDict()
-_CONDENSED_KEPT = 16
+_CONDENSED = ObjectCache(16)
 
 
 def _shared_condensed(st: "Stepper", dt_s: float, speed_ref_m_s: float) -> CondensedSystem:
-    key = (id(st.layout), id(st.bridge), st.mode_order.tobytes(), id(st._contact_table), dt_s, speed_ref_m_s)
-    hit = _CONDENSED.get(key)
-    if hit is not None and hit[0] is st.layout and hit[1] is st.bridge and hit[2] is st._contact_table:
-        _CONDENSED.move_to_end(key)
-        return hit[3]
-    sys_ = condense(st.layout, st.contact, st._omega, st._zeta, dt_s, speed_ref_m_s)
-    _CONDENSED[key] = (st.layout, st.bridge, st._contact_table, sys_)  # the objects kept: their ids not reused
-    while len(_CONDENSED) > _CONDENSED_KEPT:
-        _CONDENSED.popitem(last=False)
-    return sys_
+    return _CONDENSED.get((st.layout, st.bridge, st._contact_table), (st.mode_order.tobytes(), dt_s, speed_ref_m_s),
+                          lambda: condense(st.layout, st.contact, st._omega, st._zeta, dt_s, speed_ref_m_s))
 
 
 __all__ = ["Stepper", "Sample"]
