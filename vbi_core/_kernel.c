@@ -1783,11 +1783,11 @@ typedef struct {
     mode_runs mr;        /* each interface component's run of modes (runs_of) */
     long non; long *on;  /* on-bridge interface rows */
     /* where the modes' shapes do not reach every component (the decoupled in-plane and out-of-plane modes of a
-     * symmetric deck): structured, the on-bridge rows by component (onc, from onc_start[k]), the modes that reach
-     * component k (mcols + k N, mcol_n[k]), the modes by support pattern s = 1..7 (gmodes, from gstart[s]) and
-     * the on-bridge rows of the components of pattern s (grows + s (c i), grow_n[s]) */
+     * symmetric deck): structured, the on-bridge rows by component (onc, from onc_start[k]; the modes that reach
+     * component k are its run, mr), the modes by support pattern s = 1..7 (gmodes, from gstart[s]) and the
+     * on-bridge rows of the components of pattern s (grows + s (c i), grow_n[s]) */
     int structured;
-    long *onc, onc_start[4], *mcols, mcol_n[3], *gmodes, gstart[9], *grows, grow_n[8];
+    long *onc, onc_start[4], *gmodes, gstart[9], *grows, grow_n[8];
     /* and the modes the rows of S⁻¹ of each pattern's modes read (ik, from ik_start[s]: S⁻¹ of a symmetric deck
      * under symmetric cars does not couple its in-plane and out-of-plane modes), set after each refresh */
     long *ik, ik_start[9];
@@ -1830,15 +1830,15 @@ static void bmm(const batch_work *bw, long m, const long *il, long kn, const lon
 }
 
 /* C += A B over the on-bridge rows of A (Φ, Φ' or Φ'' at the interface rows, (c i, N)): each component's rows over
- * the modes that reach it, the other entries being exactly zero, so that each sum is the full sum's chain of
+ * its run of modes (runs_of), the other entries being exactly zero, so that each sum is the full sum's chain of
  * multiply-adds without its zero terms — the same number to the bit */
 static void bmm_rows(const vbi_ctx *c, const batch_work *bw, const double *A, const double *B, long ldb, double *C,
                      long ldc, long width) {
     long nb = c->nb;
     if (!bw->structured) { bmm(bw, bw->non, bw->on, nb, 0, A, nb, 1, B, ldb, C, ldc, width); return; }
     for (int k = 0; k < 3; k++) {
-        long r0 = bw->onc_start[k], nr = bw->onc_start[k + 1] - r0, n = bw->mcol_n[k];
-        if (nr && n) bmm(bw, nr, bw->onc + r0, n, n == nb ? 0 : bw->mcols + k * nb, A, nb, 1, B, ldb, C, ldc, width);
+        long r0 = bw->onc_start[k], nr = bw->onc_start[k + 1] - r0, lo = bw->mr.lo[k], n = bw->mr.hi[k] - lo;
+        if (nr && n > 0) bmm(bw, nr, bw->onc + r0, n, 0, A + lo, nb, 1, B + lo * ldb, ldb, C, ldc, width);
     }
 }
 
@@ -1874,16 +1874,14 @@ static void split_rows(batch_work *bw, long nrow) {
 /* the components mode n reaches (bits z, roll, y) */
 static inline long mode_pattern(const vbi_ctx *c, long n) { return c->mode_support ? c->mode_support[n] & 7 : 7; }
 
-/* The support lists of the batch (bw->mcols, gmodes, gstart, structured) from c's mode_support */
+/* The support lists of the batch (bw->gmodes, gstart, structured) from c's mode_support */
 static void support_lists(const vbi_ctx *c, batch_work *bw) {
     long nb = c->nb;
     bw->structured = 0;
-    for (int k = 0; k < 3; k++) bw->mcol_n[k] = 0;
     for (int s = 0; s < 9; s++) bw->gstart[s] = 0;
     for (long n = 0; n < nb; n++) {
         long m = mode_pattern(c, n);
         bw->structured |= m != 7;
-        for (int k = 0; k < 3; k++) if ((m >> k) & 1) bw->mcols[k * nb + bw->mcol_n[k]++] = n;
         bw->gstart[m + 1]++;
     }
     for (int s = 1; s < 9; s++) bw->gstart[s] += bw->gstart[s - 1];
@@ -2467,7 +2465,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
                    + 4 * nb * pmax + nvf * pmax + 4 * nw * nc * pmax + 2 * nrow * nb + nrow * 3 * pmax
                    + nin * nc * pmax + rows * pmax;
     double *work = malloc(sizeof(double) * (size_t)doubles);
-    long *ints = malloc(sizeof(long) * (size_t)(nrow + 2 * ns + 9 * nrow + 12 * nb));
+    long *ints = malloc(sizeof(long) * (size_t)(nrow + 2 * ns + 9 * nrow + 9 * nb));
     int *cstep = malloc(sizeof(int) * (size_t)ns);
     if (!work || !ints || !cstep) {
         free(work); free(ints); free(cstep);
@@ -2481,7 +2479,7 @@ long vbi_advance_batch(vbi_ctx **cs, long ns, long n, double dt, const double *s
     bw.DZ = p; p += 4 * nw * nc * pmax; bw.A6 = p; p += 2 * nrow * nb; bw.C6 = p; p += nrow * 3 * pmax;
     bw.WT = p; p += nin * nc * pmax; bw.Y = p;
     bw.on = ints; long *live = ints + nrow;
-    bw.onc = live + 2 * ns; bw.grows = bw.onc + nrow; bw.mcols = bw.grows + 8 * nrow; bw.gmodes = bw.mcols + 3 * nb;
+    bw.onc = live + 2 * ns; bw.grows = bw.onc + nrow; bw.gmodes = bw.grows + 8 * nrow;
     bw.ik = bw.gmodes + nb;
     support_lists(c0, &bw);
     inverse_lists(c0, &bw);
