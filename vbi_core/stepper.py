@@ -64,15 +64,14 @@ def _mode_tables(bridge: ModalBridge, lateral_lever_m: float):
 
 def _made_mode_tables(bridge: ModalBridge, lateral_lever_m: float):
     modes = mode_line(bridge, lateral_lever_m=lateral_lever_m)
-    # the slopes of a column that is zero are zero: the shapes' support is the tables'
-    order = mode_order(mode_support(modes))
+    support = mode_support(modes)  # the slopes of a column that is zero are zero: the shapes' support is the tables'
+    order = mode_order(support)
     if np.any(order != np.arange(order.size)):
         modes = _reordered(modes, order)  # before the slopes, so that one set of tables is made (a long deck's are MB)
-    tables = (modes, *mode_slopes(modes))
-    support = mode_support(*tables)
+        support = support[order]
     for a in (support, order):
         a.setflags(write=False)
-    return (*tables, support, order)
+    return (modes, *mode_slopes(modes), support, order)
 
 
 #: the rank of each support pattern (bits z, roll, y: vbi_core.system.mode_support) in the stepper's mode

@@ -173,6 +173,10 @@ def test_the_steppers_own_mode_order_is_invisible_outside(numpy_path, monkeypatc
         st_c, hist_c, peaks_c = _run(sc, every_step_history=True)
         n = st_c.dims.n_modes
         assert st_c.kernel == "c" and not np.array_equal(st_c.mode_order, np.arange(n))
+        # the support is taken from the shapes alone (the slopes of a zero column are zero): all three tables'
+        from vbi_core.system import mode_support
+
+        np.testing.assert_array_equal(st_c.mode_support, mode_support(st_c.modes, st_c.mode_d1, st_c.mode_d2))
         monkeypatch.setattr(stepper_module, "mode_order", lambda support: np.arange(len(support)))
         stepper_module._MODE_TABLES.clear()
         with numpy_path:
